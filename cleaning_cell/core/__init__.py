@@ -1,0 +1,1 @@
+"""The algorithmic core: plain Python + numpy/scipy/open3d/opencv/pinocchio/sklearn. No ROS."""

@@ -1,0 +1,68 @@
+"""Rigid transforms as 4x4 homogeneous matrices (metres, radians), built on scipy's Rotation.
+
+Conventions: ``T_a_b`` maps points in frame b to frame a (``p_a = T_a_b @ p_b``). rpy is extrinsic
+x-y-z (roll about x, then pitch about y, then yaw about z, all about fixed axes), as in URDF.
+Quaternions are (x, y, z, w), as in geometry_msgs.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+Mat4 = NDArray[np.float64]  # (4, 4)
+
+
+def make_transform(xyz: ArrayLike = (0.0, 0.0, 0.0), rpy: ArrayLike = (0.0, 0.0, 0.0)) -> Mat4:
+    """(4, 4) transform from a translation (3,) in metres and URDF roll-pitch-yaw (3,) in radians."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler('xyz', np.asarray(rpy, float)).as_matrix()
+    T[:3, 3] = np.asarray(xyz, float)
+    return T
+
+
+def from_quat(xyz: ArrayLike, quat_xyzw: ArrayLike) -> Mat4:
+    """(4, 4) transform from a translation (3,) and a quaternion (x, y, z, w)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(np.asarray(quat_xyzw, float)).as_matrix()
+    T[:3, 3] = np.asarray(xyz, float)
+    return T
+
+
+def to_quat(T: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Split a (4, 4) transform into translation (3,) and quaternion (x, y, z, w) (4,)."""
+    T = np.asarray(T, float)
+    return T[:3, 3].copy(), Rotation.from_matrix(T[:3, :3]).as_quat()
+
+
+def planar_pose(x: float, y: float, alpha: float, z: float = 0.0) -> Mat4:
+    """(4, 4) pose at (x, y, z) rotated by alpha (radians) about world z: a part resting on a plane."""
+    return make_transform((x, y, z), (0.0, 0.0, alpha))
+
+
+def invert(T: ArrayLike) -> Mat4:
+    """Inverse of a rigid (4, 4) transform."""
+    T = np.asarray(T, float)
+    out = np.eye(4)
+    out[:3, :3] = T[:3, :3].T
+    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return out
+
+
+def apply(T: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
+    """Transform points (N, 3) by a (4, 4) transform; returns (N, 3)."""
+    T = np.asarray(T, float)
+    P = np.asarray(points, float)
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def rotate(T: ArrayLike, vectors: ArrayLike) -> NDArray[np.float64]:
+    """Rotate direction vectors (N, 3) by the rotation part of a (4, 4) transform; returns (N, 3)."""
+    T = np.asarray(T, float)
+    return np.asarray(vectors, float) @ T[:3, :3].T
+
+
+def rotation_angle(R_a: ArrayLike, R_b: ArrayLike) -> float:
+    """Angle (radians) of the rotation taking R_a to R_b; both (3, 3)."""
+    R = np.asarray(R_a, float).T @ np.asarray(R_b, float)
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))

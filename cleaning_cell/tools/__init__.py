@@ -1,0 +1,1 @@
+"""Command-line tools (no ROS): part preparation and the like."""

@@ -1,0 +1,51 @@
+# The cell: one source of truth for every pose, shared by the sim, the planner's kinematics and the
+# nodes. Units: metres, radians (angles named *_deg are degrees), seconds, newtons.
+# Frames (REP-103): world = table top centre, z up.
+world:
+  table_size: [1.6, 1.6, 0.05]       # x, y, thickness; the top face is z = 0
+
+robots:
+  cleaner:
+    urdf: pybullet_data:kuka_iiwa/model.urdf   # "pybullet_data:<rel>" or "package:<rel>" or a path
+    base_xyz: [0.0, -0.55, 0.0]                # robot base frame in world
+    base_rpy: [0.0, 0.0, 1.5707963267948966]   # faces +y, toward the part
+    flange_link: lbr_iiwa_link_7
+    joint_prefix: cleaner_joint_               # ROS joint names: cleaner_joint_1..7
+    home: [0.0, 0.5, 0.0, -1.4, 0.0, 0.8, 0.0]
+  holder:
+    urdf: pybullet_data:kuka_iiwa/model.urdf
+    base_xyz: [0.0, 0.55, 0.0]
+    base_rpy: [0.0, 0.0, -1.5707963267948966]  # faces -y
+    flange_link: lbr_iiwa_link_7
+    joint_prefix: holder_joint_
+    home: [0.0, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]
+
+tool:                                # the abrasive tool on the cleaner's flange
+  tip_diameter: 0.04                 # m; tip area a_m = pi d^2 / 4
+  length: 0.10                       # m, flange face to tool face
+  flange_offset: 0.045               # m, link_7 origin to the media flange (iiwa 14: 0.126 from wrist)
+  tilt_tolerance_deg: 10.0           # tool axis within this cone of the inward surface normal
+
+grasp:                               # the part frame in the holder's link_7 frame
+  xyz: [0.0, 0.0, 0.09]
+  rpy: [0.0, 0.0, 0.0]
+
+camera:                              # fixed RGB-D camera, Kinect-like
+  width: 640
+  height: 480
+  fx: 525.0
+  fy: 525.0
+  cx: 319.5
+  cy: 239.5
+  eye: [1.1, 0.0, 1.1]               # optical centre in world
+  target: [0.0, 0.0, 0.45]           # looks at this point; image up is world +z
+  near: 0.2
+  far: 3.0
+  depth_noise_sigma_at_1m: 0.0015    # m; sigma(z) = sigma_at_1m * z^2 (structured-light model)
+  seed: 7
+
+reachability:
+  method: fast                       # fast | exact
+  exact_seeds: 12                    # random restarts of the numerical IK (plus the home pose)
+  exact_position_tol: 1.0e-4         # m
+  exact_seed: 3                      # RNG seed for restarts

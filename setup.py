@@ -1,0 +1,31 @@
+"""ament_python package definition for cleaning_cell (colcon build / pip install)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'cleaning_cell'
+
+# One line per executable: `ros2 run cleaning_cell <name>` runs lib/cleaning_cell/<name>.
+ENTRY_POINTS = [
+    'prepare_part = cleaning_cell.tools.prepare_part:main',
+]
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench']),
+    package_data={package_name: ['data/*.urdf', 'data/*.yaml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='cleaning_cell developers',
+    maintainer_email='cleaning-cell@example.com',
+    description='Closed-loop bimanual robotic cleaning cell (ROS 2 Jazzy, Python).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={'console_scripts': ENTRY_POINTS},
+)
