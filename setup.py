@@ -5,8 +5,11 @@ from setuptools import find_packages, setup
 
 package_name = 'cleaning_cell'
 
-# One line per executable: `ros2 run cleaning_cell <name>` runs lib/cleaning_cell/<name>.
-ENTRY_POINTS = [
+# `ros2 run cleaning_cell <name>` runs lib/cleaning_cell/<name>. NODES are rclpy nodes (they
+# spin until SIGINT); TOOLS are command-line programs. test/test_colcon_build.py reads both lists.
+NODES = [
+]
+TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',
 ]
 
@@ -27,5 +30,5 @@ setup(
     description='Closed-loop bimanual robotic cleaning cell (ROS 2 Jazzy, Python).',
     license='Apache-2.0',
     tests_require=['pytest'],
-    entry_points={'console_scripts': ENTRY_POINTS},
+    entry_points={'console_scripts': NODES + TOOLS},
 )

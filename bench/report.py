@@ -10,12 +10,13 @@ import platform
 import re
 import statistics
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / 'BENCHMARKS.md'
-HEADER = '# Benchmarks\n\nWritten by the scripts in `bench/`; each section is rewritten by its own script.\n'
+HEADER = ('# Benchmarks\n\nWritten by the scripts in `bench/`; '
+          'each section is rewritten by its own script.\n')
 
 
 def machine() -> str:
@@ -59,7 +60,8 @@ def write_section(name: str, body: str) -> None:
     """Replace (or append) section ``name`` of BENCHMARKS.md with ``body`` (markdown)."""
     start, end = f'<!-- bench:{name} -->', f'<!-- /bench:{name} -->'
     text = BENCHMARKS.read_text() if BENCHMARKS.exists() else HEADER
-    block = f'{start}\n{body.rstrip()}\n\n_Machine: {machine()}; {time.strftime("%Y-%m-%d")}._\n{end}'
+    stamp = f'_Machine: {machine()}; {time.strftime("%Y-%m-%d")}._'
+    block = f'{start}\n{body.rstrip()}\n\n{stamp}\n{end}'
     pattern = re.compile(re.escape(start) + r'.*?' + re.escape(end), re.S)
     if pattern.search(text):
         text = pattern.sub(lambda _m: block, text)

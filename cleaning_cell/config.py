@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import yaml
 
 
 class ConfigError(ValueError):
-    """A configuration file or field is missing or invalid; the message names file, field, value."""
+    """A config file or field is missing or invalid; the message names file, field, value."""
 
 
 def package_root() -> Path:
@@ -73,7 +74,7 @@ class Config:
             node = node[key]
         return node
 
-    def section(self, field: str) -> 'Config':
+    def section(self, field: str) -> Config:
         value = self.get(field)
         if not isinstance(value, dict):
             raise self._err(field, f'must be a mapping, got {value!r}')

@@ -16,15 +16,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def wait_for(condition: Callable[[], bool], timeout: float, what: str,
              spin: Callable[[], None] | None = None, period: float = 0.02) -> None:
-    """Poll ``condition`` (calling ``spin`` between polls) until true; AssertionError on timeout."""
+    """Poll ``condition`` (calling ``spin`` between polls) until true; fail on timeout."""
     deadline = time.monotonic() + timeout
     while True:
         if spin is not None:
@@ -38,7 +38,7 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str,
 
 
 class NodeProcess:
-    """A node (``python -m module args...``) in its own process group; output goes to a log file."""
+    """A node (``python -m module args``) in its own process group; output to a log file."""
 
     def __init__(self, module: str, args: Sequence[str] = (), env: dict | None = None,
                  executable: Sequence[str] | None = None):
@@ -52,7 +52,7 @@ class NodeProcess:
         self.proc: subprocess.Popen | None = None
         self.returncode: int | None = None
 
-    def start(self) -> 'NodeProcess':
+    def start(self) -> NodeProcess:
         self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self.log,
                                      stderr=subprocess.STDOUT, start_new_session=True,
                                      cwd=str(ROOT))
@@ -82,7 +82,7 @@ class NodeProcess:
         self.returncode = self.proc.returncode
         return self.returncode
 
-    def __enter__(self) -> 'NodeProcess':
+    def __enter__(self) -> NodeProcess:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -14,7 +14,7 @@ Mat4 = NDArray[np.float64]  # (4, 4)
 
 
 def make_transform(xyz: ArrayLike = (0.0, 0.0, 0.0), rpy: ArrayLike = (0.0, 0.0, 0.0)) -> Mat4:
-    """(4, 4) transform from a translation (3,) in metres and URDF roll-pitch-yaw (3,) in radians."""
+    """(4, 4) transform from a translation (3,), metres, and URDF roll-pitch-yaw (3,), radians."""
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler('xyz', np.asarray(rpy, float)).as_matrix()
     T[:3, 3] = np.asarray(xyz, float)
@@ -36,7 +36,7 @@ def to_quat(T: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
 
 
 def planar_pose(x: float, y: float, alpha: float, z: float = 0.0) -> Mat4:
-    """(4, 4) pose at (x, y, z) rotated by alpha (radians) about world z: a part resting on a plane."""
+    """(4, 4) pose at (x, y, z) turned by alpha (rad) about world z: a part resting on a plane."""
     return make_transform((x, y, z), (0.0, 0.0, alpha))
 
 
@@ -57,7 +57,7 @@ def apply(T: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
 
 
 def rotate(T: ArrayLike, vectors: ArrayLike) -> NDArray[np.float64]:
-    """Rotate direction vectors (N, 3) by the rotation part of a (4, 4) transform; returns (N, 3)."""
+    """Rotate direction vectors (N, 3) by the rotation of a (4, 4) transform; returns (N, 3)."""
     T = np.asarray(T, float)
     return np.asarray(vectors, float) @ T[:3, :3].T
 

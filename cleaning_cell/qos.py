@@ -1,0 +1,29 @@
+"""QoS profiles of the interface contract (ARCHITECTURE §3), shared by every node.
+
+- ``SENSOR``: camera frames and joint states (best effort, keep last 5, volatile).
+- ``LATCHED``: plans, poses, stain maps (reliable, transient local, depth 1): a late subscriber
+  still gets the last message.
+- ``COMMAND``: commands and results (reliable, volatile, depth 10).
+- ``CAMERA``: camera topics: reliable so a requested frame is not dropped, depth 2.
+"""
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+SENSOR = qos_profile_sensor_data
+
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+COMMAND = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+CAMERA = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=2,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
