@@ -8,6 +8,7 @@ package_name = 'cleaning_cell'
 # `ros2 run cleaning_cell <name>` runs lib/cleaning_cell/<name>. NODES are rclpy nodes (they
 # spin until SIGINT); TOOLS are command-line programs. test/test_colcon_build.py reads both lists.
 NODES = [
+    'sim_driver = cleaning_cell.nodes.sim_driver:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',

@@ -11,14 +11,17 @@ robots:
     base_rpy: [0.0, 0.0, 1.5707963267948966]   # faces +y, toward the part
     flange_link: lbr_iiwa_link_7
     joint_prefix: cleaner_joint_               # ROS joint names: cleaner_joint_1..7
-    home: [0.0, 0.5, 0.0, -1.4, 0.0, 0.8, 0.0]
+    home: [-0.96, 0.34, 0.36, -1.24, 0.83, 1.66, -0.04]   # tool above the presented bowl
+    # LBR iiwa 14 R820 data sheet (the URDF's 10 rad/s is not the robot's)
+    velocity_limits_deg_s: [85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0]
   holder:
     urdf: pybullet_data:kuka_iiwa/model.urdf
     base_xyz: [0.0, 0.55, 0.0]
     base_rpy: [0.0, 0.0, -1.5707963267948966]  # faces -y
     flange_link: lbr_iiwa_link_7
     joint_prefix: holder_joint_
-    home: [0.0, 0.6, 0.0, -1.2, 0.0, 0.9, 0.0]
+    home: [1.69, -1.62, -1.66, -2.04, 0.97, 0.8, 0.0]     # bowl opening to camera and cleaner
+    velocity_limits_deg_s: [85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0]
 
 tool:                                # the abrasive tool on the cleaner's flange
   tip_diameter: 0.04                 # m; tip area a_m = pi d^2 / 4

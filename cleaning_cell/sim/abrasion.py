@@ -1,0 +1,254 @@
+"""Abrasion: Preston's law per triangle (removal rate ~ pressure x relative speed), with the normal
+force from a Cartesian impedance model and the oscillation's speed from a driven mass-spring."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.config import Config
+
+PATTERNS = ('none', 'sine', 'lissajous')
+PLANES = ('xy', 'xz', 'yz')
+
+# name -> (lo, hi, unit, description): the process parameters of the driver contract, with the
+# controller's limits (KUKA Sunrise: translational stiffness 0..5000 N/m, rotational 0..300 Nm/rad,
+# damping ratio 0.1..1, sine/Lissajous frequency up to 15 Hz).
+PROCESS_LIMITS: dict[str, tuple[float, float, str, str]] = {
+    'speed': (0.001, 0.5, 'm/s', 'tool speed along a contact path the driver times itself'),
+    'normal_force': (0.0, 100.0, 'N', 'force pressing the tool into the surface (tool z)'),
+    'stiffness_x': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool x'),
+    'stiffness_y': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool y'),
+    'stiffness_z': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool z (normal)'),
+    'stiffness_rot': (0.0, 300.0, 'Nm/rad', 'rotational stiffness'),
+    'damping': (0.1, 1.0, '1', 'Lehr damping ratio of the impedance'),
+    'frequency_x': (0.0, 15.0, 'Hz', 'oscillation frequency along the first plane axis'),
+    'frequency_y': (0.0, 15.0, 'Hz', 'oscillation frequency along the second plane axis'),
+    'amplitude_x': (0.0, 50.0, 'N', 'oscillation force amplitude along the first plane axis'),
+    'amplitude_y': (0.0, 50.0, 'N', 'oscillation force amplitude along the second plane axis'),
+}
+
+
+@dataclass(frozen=True)
+class ProcessParams:
+    """Process parameters active during one contact path (see :data:`PROCESS_LIMITS`)."""
+
+    speed: float = 0.03
+    normal_force: float = 10.0
+    stiffness_x: float = 5000.0
+    stiffness_y: float = 5000.0
+    stiffness_z: float = 2000.0
+    stiffness_rot: float = 300.0
+    damping: float = 0.7
+    oscillation: str = 'sine'
+    plane: str = 'xy'
+    frequency_x: float = 7.0
+    frequency_y: float = 5.0
+    amplitude_x: float = 20.0
+    amplitude_y: float = 20.0
+
+    def as_dict(self) -> dict[str, float | str]:
+        return asdict(self)
+
+
+def check_process_value(name: str, value: object) -> str | None:
+    """None if ``value`` is valid for process parameter ``name``, else the reason."""
+    if name == 'oscillation':
+        return None if value in PATTERNS else f'oscillation {value!r} not one of {list(PATTERNS)}'
+    if name == 'plane':
+        return None if value in PLANES else f'plane {value!r} not one of {list(PLANES)}'
+    if name not in PROCESS_LIMITS:
+        return f'unknown process parameter {name!r}'
+    lo, hi, unit, _ = PROCESS_LIMITS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f'{name} must be a number, got {value!r}'
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return f'{name} = {value!r} {unit} outside [{lo}, {hi}] {unit}'
+    return None
+
+
+def make_process(**values: object) -> ProcessParams:
+    """ProcessParams from keyword values; raises ValueError naming the first bad one."""
+    names = {f.name for f in fields(ProcessParams)}
+    for name, value in values.items():
+        if name not in names:
+            raise ValueError(f'unknown process parameter {name!r}')
+        reason = check_process_value(name, value)
+        if reason:
+            raise ValueError(reason)
+    return ProcessParams(**values)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class AbrasionConstants:
+    """Preston coefficient k (m^2/N), critical speed v_c (m/s), saturation pressure (Pa),
+    controller limits (max deviation m, max force N), apparent mass (kg), tool face radius (m)."""
+
+    preston_k: float
+    critical_speed: float
+    saturation_pressure: float
+    max_deviation: float
+    max_force: float
+    effective_mass: float
+    tool_radius: float
+    max_normal_angle_deg: float = 60.0
+
+    @classmethod
+    def from_config(cls, sim: Config, tool_radius: float) -> AbrasionConstants:
+        return cls(sim.get_float('abrasion.preston_k', lo=0.0),
+                   sim.get_float('abrasion.critical_speed', lo=1e-6),
+                   sim.get_float('abrasion.saturation_pressure', lo=1.0),
+                   sim.get_float('impedance.max_deviation', lo=1e-5, hi=0.1),
+                   sim.get_float('impedance.max_force', lo=0.0),
+                   sim.get_float('impedance.effective_mass', lo=1e-3),
+                   tool_radius,
+                   sim.get_float('abrasion.max_normal_angle_deg', 60.0, lo=0.0, hi=90.0))
+
+    @property
+    def contact_area(self) -> float:
+        """Tool face area a_m = pi r^2 (m^2)."""
+        return math.pi * self.tool_radius ** 2
+
+
+class AbrasionModel:
+    """The physics the planner must learn: force from the impedance, oscillation displacement
+    from a driven damped mass-spring, removal from Preston's law with a speed efficiency."""
+
+    def __init__(self, constants: AbrasionConstants):
+        self.c = constants
+
+    def commanded_penetration(self, process: ProcessParams) -> float:
+        """Setpoint depth below the surface (m): F / S_z, capped at the controller's maximum
+        deviation."""
+        if process.stiffness_z <= 0.0:
+            return 0.0
+        return min(process.normal_force / process.stiffness_z, self.c.max_deviation)
+
+    def normal_force(self, process: ProcessParams, gap: float | NDArray[np.float64]
+                     ) -> float | NDArray[np.float64]:
+        """Normal force (N) for a tool whose commanded pose is ``gap`` metres short of the
+        surface (negative: commanded into it): S_z * (penetration - gap), limited."""
+        if np.ndim(gap) == 0:
+            depth = self.commanded_penetration(process) - float(gap)
+            return min(max(process.stiffness_z * depth, 0.0), self.c.max_force)
+        depth = self.commanded_penetration(process) - np.asarray(gap, float)
+        return np.clip(process.stiffness_z * depth, 0.0, self.c.max_force)
+
+    def oscillation_amplitude(self, force_amplitude: float, frequency: float, stiffness: float,
+                              damping: float) -> float:
+        """Displacement amplitude (m) of the tool driven by a sinusoidal force: mass-spring
+        response |F / (S - m w^2 + i c w)|, c = 2 zeta sqrt(S m), capped at max deviation."""
+        if force_amplitude <= 0.0 or frequency <= 0.0:
+            return 0.0
+        m = self.c.effective_mass
+        w = 2.0 * math.pi * frequency
+        c = 2.0 * damping * math.sqrt(max(stiffness, 0.0) * m)
+        denom = math.hypot(stiffness - m * w * w, c * w)
+        return min(force_amplitude / denom if denom > 0 else math.inf, self.c.max_deviation)
+
+    def oscillation_offsets(self, process: ProcessParams, t: ArrayLike
+                            ) -> NDArray[np.float64]:
+        """(N, 3) tool-frame displacement (m) of the oscillation at times t (N,) s.
+
+        sine: first plane axis only; lissajous: both axes, the second a quarter period ahead;
+        a displacement along tool z is left out (it modulates force, not speed)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        out = np.zeros((t.size, 3))
+        if process.oscillation == 'none':
+            return out
+        axes = {'xy': (0, 1), 'xz': (0, 2), 'yz': (1, 2)}[process.plane]
+        stiff = (process.stiffness_x, process.stiffness_y, process.stiffness_z)
+        specs = [(axes[0], process.amplitude_x, process.frequency_x, 0.0)]
+        if process.oscillation == 'lissajous':
+            specs.append((axes[1], process.amplitude_y, process.frequency_y, math.pi / 2))
+        for axis, amp, freq, phase in specs:
+            if axis == 2:
+                continue
+            a = self.oscillation_amplitude(amp, freq, stiff[axis], process.damping)
+            out[:, axis] = a * np.sin(2.0 * math.pi * freq * t + phase)
+        return out
+
+    def force_modulation(self, process: ProcessParams, t: float) -> float:
+        """Extra normal force (N) at time t from an oscillation axis along tool z."""
+        if process.oscillation == 'none' or process.plane == 'xy':
+            return 0.0
+        if process.oscillation == 'sine':
+            return 0.0  # a sine runs along the plane's first axis, never z
+        return process.amplitude_y * math.sin(2.0 * math.pi * process.frequency_y * t
+                                              + math.pi / 2)
+
+    def removal_rate(self, force: float, speed: float) -> float:
+        """Thinning rate dh/dt (m/s, >= 0) under the tool face for normal force (N) and
+        relative speed (m/s): k * p_eff * v * eta(v)."""
+        if force <= 0.0 or speed <= 0.0:
+            return 0.0
+        p = force / self.c.contact_area
+        p_eff = p / (1.0 + p / self.c.saturation_pressure)
+        eta = 1.0 / (1.0 + (speed / self.c.critical_speed) ** 2)
+        return self.c.preston_k * p_eff * speed * eta
+
+    def footprint(self, centroids: NDArray[np.float64], normals: NDArray[np.float64],
+                  candidates: NDArray[np.int64], point: ArrayLike, axis: ArrayLike,
+                  band: float) -> NDArray[np.int64]:
+        """Triangles under the tool face: of ``candidates`` (indices into centroids/normals,
+        (F, 3) part frame), those within the face radius of the axis through ``point``, within
+        ``band`` m of it along the axis, and facing the tool."""
+        if candidates.size == 0:
+            return candidates
+        point = np.asarray(point, float)
+        axis = np.asarray(axis, float)
+        d = centroids[candidates] - point
+        along = d @ axis
+        radial = np.linalg.norm(d - along[:, None] * axis, axis=1)
+        facing = np.abs(normals[candidates] @ axis)
+        cos_max = math.cos(math.radians(self.c.max_normal_angle_deg))
+        keep = (radial <= self.c.tool_radius) & (np.abs(along) <= band) & (facing >= cos_max)
+        return candidates[keep]
+
+
+class StainState:
+    """Per-triangle stain thickness (F,) metres on a part, thinned where the tool face touches.
+
+    Args:
+        centroids, normals: (F, 3) triangle centroids (m) and unit normals in the part frame.
+        thickness: (F,) initial thickness, metres (>= 0).
+        model: the abrasion physics.
+        band: m; triangles farther than this from the contact point along the tool axis are
+            not touched.
+    """
+
+    def __init__(self, centroids: ArrayLike, normals: ArrayLike, thickness: ArrayLike,
+                 model: AbrasionModel, band: float):
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        self.centroids = np.asarray(centroids, float)
+        self.normals = np.asarray(normals, float)
+        h = np.asarray(thickness, float).reshape(-1)
+        if h.shape != (len(self.centroids),):
+            raise ValueError(f'thickness: expected ({len(self.centroids)},), got {h.shape}')
+        if not np.isfinite(h).all() or (h < 0).any():
+            raise ValueError('thickness: must be finite and >= 0')
+        self.thickness = h.copy()
+        self.model = model
+        self.band = float(band)
+        self._tree = cKDTree(self.centroids)
+        self._radius = math.hypot(model.c.tool_radius, self.band)
+        self.version = 0   # bumped whenever the thickness changes
+
+    def abrade(self, point: ArrayLike, axis: ArrayLike, force: float, speed: float,
+               dt: float) -> int:
+        """Thin the triangles under the tool face at ``point`` (3,) with tool axis (3,), both
+        in the part frame, for dt s at normal force (N) and relative speed (m/s). Returns the
+        number of triangles touched."""
+        rate = self.model.removal_rate(force, speed)
+        cand = np.asarray(self._tree.query_ball_point(np.asarray(point, float), self._radius),
+                          np.int64)
+        ids = self.model.footprint(self.centroids, self.normals, cand, point, axis, self.band)
+        if ids.size and rate > 0.0:
+            h = self.thickness[ids]
+            if (h > 0).any():
+                self.thickness[ids] = np.maximum(h - rate * dt, 0.0)
+                self.version += 1
+        return int(ids.size)

@@ -1,0 +1,228 @@
+"""SimCell: the simulated cleaning cell behind one facade (world, camera, stain, motion), safe to
+call from several threads; what the sim_driver node and the tests use."""
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.core.robots import RobotModel, load_robot
+from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
+from cleaning_cell.sim.camera import Camera, Frame
+from cleaning_cell.sim.motion import (
+    MotionResult,
+    MotionSettings,
+    RefusedError,
+    Runner,
+    StopFlag,
+    SurfaceQuery,
+    canonical_trajectory,
+    plan_contact,
+    run_contact,
+)
+from cleaning_cell.sim.world import ARMS, SimWorld
+
+
+def _never() -> bool:
+    return False
+
+
+def face_geometry(vertices: ArrayLike, faces: ArrayLike
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(centroids (F, 3) m, unit normals (F, 3), areas (F,) m^2) of a triangle mesh."""
+    V = np.asarray(vertices, float)
+    F = np.asarray(faces, np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    cross = np.cross(b - a, c - a)
+    norm = np.linalg.norm(cross, axis=1)
+    if (norm <= 0).any():
+        raise ValueError(f'mesh has {int((norm <= 0).sum())} degenerate faces')
+    return (a + b + c) / 3.0, cross / norm[:, None], 0.5 * norm
+
+
+class SimCell:
+    """The simulated cell. Poses (4, 4) in world, metres; joint arrays (7,) rad in joint order
+    1..7; thickness (F,) metres per triangle (triangle index = patch id).
+
+    Args:
+        vertices: (V, 3) part mesh in the part frame, metres.
+        faces: (F, 3) vertex indices.
+        thickness: (F,) initial stain thickness, metres (e.g. passes * part.layer_thickness).
+        cell, sim: cell.yaml and sim.yaml (loaded by default).
+    """
+
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike,
+                 cell: Config | None = None, sim: Config | None = None):
+        self.cell = cell if cell is not None else load_config('cell.yaml')
+        self.sim = sim if sim is not None else load_config('sim.yaml')
+        self.lock = threading.RLock()
+        self.world = SimWorld(self.cell, self.sim, vertices, faces, thickness)
+        try:
+            self._setup(vertices, faces, thickness)
+        except Exception:
+            self.world.close()
+            raise
+
+    @classmethod
+    def from_passes(cls, vertices: ArrayLike, faces: ArrayLike, passes: ArrayLike,
+                    cell: Config | None = None, sim: Config | None = None) -> SimCell:
+        """A cell whose stain is ``passes`` (F,) paint layers per triangle (layer thickness from
+        sim.yaml ``part.layer_thickness``)."""
+        sim = sim if sim is not None else load_config('sim.yaml')
+        layer = sim.get_float('part.layer_thickness', lo=1e-9, hi=1e-2)
+        return cls(vertices, faces, np.asarray(passes, float) * layer, cell, sim)
+
+    @property
+    def layer_thickness(self) -> float:
+        """Metres of stain per paint layer (one pass of the stain map)."""
+        return self.world.texture.layer_thickness
+
+    def set_joint_prefix(self, arm: str, prefix: str) -> None:
+        """Rename an arm's joints to ``<prefix>1..7`` (real stacks disagree on names)."""
+        if not prefix:
+            raise ValueError(f'{arm}: joint prefix must not be empty')
+        self.world.arms[arm].joint_names = [f'{prefix}{i}' for i in range(1, 8)]
+
+    def _setup(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike) -> None:
+        self.settings = MotionSettings.from_config(self.sim)
+        self.robots: dict[str, RobotModel] = {a: load_robot(a, self.cell) for a in ARMS}
+        self.runner = Runner(self.world, self.settings, guard=lambda: self.lock)
+        self.camera = Camera.from_config(self.cell, self.sim)
+        centroids, normals, self.face_areas = face_geometry(vertices, faces)
+        self.abrasion = AbrasionModel(AbrasionConstants.from_config(
+            self.sim, self.world.tool_geometry.radius))
+        self.stain = StainState(centroids, normals, thickness, self.abrasion,
+                                self.sim.get_float('tool.face_band', lo=0.0, hi=0.05))
+        self._shown_version = self.stain.version
+        self.surface = SurfaceQuery(vertices, faces, self.world.part_pose)
+        self.force = 0.0
+        for arm in ARMS:
+            field = f'arms.start.{arm}'
+            q = (np.array(self.sim.get_vector(field, 7)) if self.sim.has(field)
+                 else self.world.arms[arm].home)
+            self.set_joints(arm, q)
+        hits = self.world.collisions(False, self.settings.face_band)
+        if hits:
+            raise ConfigError(f'the start configuration is in collision: {"; ".join(hits)}')
+
+    # ------------------------------------------------------------------ state (thread-safe)
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the cell was built."""
+        return self.runner.time
+
+    def joint_names(self, arm: str) -> list[str]:
+        """ROS joint names of an arm (``<prefix>1..7``)."""
+        return list(self.world.arms[arm].joint_names)
+
+    def joint_positions(self, arm: str) -> NDArray[np.float64]:
+        with self.lock:
+            return self.world.joint_positions(arm)
+
+    def joint_velocities(self, arm: str) -> NDArray[np.float64]:
+        with self.lock:
+            return self.world.joint_velocities(arm)
+
+    def tcp_pose(self, arm: str) -> NDArray[np.float64]:
+        """(4, 4) world pose of the cleaner's TCP (tool face, z out of the tool) or the holder's
+        flange."""
+        with self.lock:
+            return self.world.tcp_pose() if arm == 'cleaner' else self.world.flange_pose(arm)
+
+    def part_pose(self) -> NDArray[np.float64]:
+        """Ground truth (evaluation only): (4, 4) T_world_part."""
+        with self.lock:
+            return self.world.part_pose()
+
+    def thickness(self) -> NDArray[np.float64]:
+        """Ground truth (evaluation only): (F,) stain thickness per triangle, metres."""
+        with self.lock:
+            return self.stain.thickness.copy()
+
+    def tracking_error(self, arm: str) -> float:
+        """Largest |commanded - actual| joint angle of the arm's last step, rad."""
+        return self.runner.tracking_error[arm]
+
+    def set_joints(self, arm: str, q: ArrayLike) -> None:
+        """Teleport an arm (setup and tests; no collision check). Raises ValueError outside
+        the joint limits."""
+        a = self.world.arms[arm]
+        q = np.asarray(q, float).reshape(-1)
+        if q.shape != (7,) or not np.isfinite(q).all():
+            raise ValueError(f'{arm}: q must be 7 finite angles, got {q.tolist()}')
+        if ((q < a.lower) | (q > a.upper)).any():
+            raise ValueError(f'{arm}: q {np.round(q, 4).tolist()} outside the joint limits')
+        with self.lock:
+            self.world.set_joints(arm, q)
+            self.world.sync_attached()
+            for other in ARMS:
+                self.runner.hold(other)
+
+    # ------------------------------------------------------------------ commands
+    def move_joints(self, arm: str, names: Sequence[str], times: ArrayLike,
+                    positions: ArrayLike, stop: StopFlag = _never) -> MotionResult:
+        """Run a joint trajectory (names (n,), times from start (K,) s, positions (K, n) rad)
+        on one arm; linear interpolation between points (a first point at t > 0 is reached
+        from the current position). Refused before motion on any bad input."""
+        if arm not in ARMS:
+            return MotionResult('refused', f'unknown arm {arm!r}; expected one of {list(ARMS)}')
+        a = self.world.arms[arm]
+        try:
+            with self.lock:
+                t, Q = canonical_trajectory(names, times, positions, a.joint_names,
+                                            self.world.joint_positions(arm), a.lower, a.upper,
+                                            a.velocity, self.settings)
+        except RefusedError as exc:
+            return MotionResult('refused', str(exc))
+        t0 = self.time
+        reason, _ = self.runner.follow(arm, t, Q, stop)
+        with self.lock:
+            self.runner.hold(arm, None if reason else Q[-1])
+        if reason:
+            return MotionResult('aborted', reason, self.time - t0)
+        return MotionResult('succeeded', '', self.time - t0,
+                            values={'tracking_error': self.tracking_error(arm)})
+
+    def run_contact_path(self, times: ArrayLike, poses: ArrayLike, process: ProcessParams,
+                         stop: StopFlag = _never) -> MotionResult:
+        """Approach, clean along timed TCP poses (times (K,) s, poses (K, 4, 4) world; all
+        times equal = untimed: timed at process.speed), retract. Refused before motion if a
+        pose is off the part or unreachable, too fast, or the force above the part's limit."""
+        a = self.world.arms['cleaner']
+        try:
+            with self.lock:
+                plan = plan_contact(self.robots['cleaner'], self.world, self.surface, times,
+                                    poses, process, self.world.joint_positions('cleaner'),
+                                    a.velocity, self.settings)
+        except RefusedError as exc:
+            return MotionResult('refused', str(exc))
+        res = run_contact(self.runner, self.robots['cleaner'], plan, self.stain,
+                          self.abrasion, self.surface, stop, on_force=self._on_force)
+        with self.lock:
+            self.runner.hold('cleaner')
+        self.force = 0.0
+        return res
+
+    def _on_force(self, force: float) -> None:
+        self.force = force
+
+    def capture(self) -> Frame:
+        """Render a fresh RGB-D frame now (the stain texture shows the current thickness)."""
+        with self.lock:
+            if self.stain.version != self._shown_version:
+                self.world.texture.update(self.stain.thickness)
+                self._shown_version = self.stain.version
+            return self.camera.capture(self.world.client, self.time)
+
+    def close(self) -> None:
+        with self.lock:
+            self.world.close()
+
+    def __enter__(self) -> SimCell:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,548 @@
+"""Motion in the sim: validating and executing joint trajectories and contact paths (IK per
+waypoint, tool pressed in by the impedance model, oscillation overlaid), with joint-limit,
+velocity-limit and collision checks that stop a motion with a clear result."""
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.config import Config
+from cleaning_cell.core.robots import RobotModel
+from cleaning_cell.core.transforms import invert, make_transform
+from cleaning_cell.sim.abrasion import AbrasionModel, ProcessParams, StainState
+from cleaning_cell.sim.world import SimWorld
+
+Guard = Callable[[], contextlib.AbstractContextManager]
+StopFlag = Callable[[], bool]
+
+
+class RefusedError(ValueError):
+    """A command was refused before any motion; the message names the problem."""
+
+
+@dataclass
+class MotionResult:
+    """Outcome of one command: outcome 'succeeded' | 'refused' | 'aborted'; reason ('' on
+    success); duration (simulated s); peak_force (N); extra values for the result message."""
+
+    outcome: str
+    reason: str = ''
+    duration: float = 0.0
+    peak_force: float = 0.0
+    values: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome == 'succeeded'
+
+
+@dataclass(frozen=True)
+class MotionSettings:
+    """Motion constants of sim.yaml (see the file for units and meaning)."""
+
+    dt: float
+    drive: str
+    motor_gain: float
+    realtime: bool
+    collision_every: int
+    velocity_tolerance: float
+    start_tolerance: float
+    ik_position_tol: float
+    ik_orientation_tol: float
+    ik_max_iterations: int
+    ik_damping: float
+    face_band: float
+    damage_force_limit: float
+    surface_tolerance: float
+    max_tilt: float
+    max_contact_speed: float
+    approach_distance: float
+    approach_speed: float
+    free_speed_scale: float
+    contact_start_tolerance: float
+
+    @classmethod
+    def from_config(cls, sim: Config) -> MotionSettings:
+        return cls(
+            dt=sim.get_float('physics.dt', lo=1e-4, hi=0.05),
+            drive=sim.get_str('physics.drive', choices=('motors', 'kinematic')),
+            motor_gain=sim.get_float('physics.motor_position_gain', lo=0.01, hi=1.0),
+            realtime=sim.get_bool('physics.realtime'),
+            collision_every=sim.get_int('physics.collision_check_every', lo=1, hi=100),
+            velocity_tolerance=sim.get_float('arms.velocity_tolerance', lo=1.0, hi=2.0),
+            start_tolerance=sim.get_float('arms.start_tolerance', lo=0.0, hi=1.0),
+            ik_position_tol=sim.get_float('arms.ik_position_tol', lo=1e-7, hi=0.01),
+            ik_orientation_tol=math.radians(sim.get_float('arms.ik_orientation_tol_deg',
+                                                          lo=1e-4, hi=10.0)),
+            ik_max_iterations=sim.get_int('arms.ik_max_iterations', lo=1, hi=10000),
+            ik_damping=sim.get_float('arms.ik_damping', lo=0.0, hi=1.0),
+            face_band=sim.get_float('tool.face_band', lo=0.0, hi=0.05),
+            damage_force_limit=sim.get_float('part.damage_force_limit', lo=0.0),
+            surface_tolerance=sim.get_float('contact.surface_tolerance', lo=0.0, hi=0.1),
+            max_tilt=math.radians(sim.get_float('contact.max_tilt_deg', lo=0.0, hi=90.0)),
+            max_contact_speed=sim.get_float('contact.max_speed', lo=1e-3, hi=5.0),
+            approach_distance=sim.get_float('contact.approach_distance', lo=0.0, hi=0.5),
+            approach_speed=sim.get_float('contact.approach_speed', lo=1e-3, hi=1.0),
+            free_speed_scale=sim.get_float('contact.free_speed_scale', lo=0.01, hi=1.0),
+            contact_start_tolerance=sim.get_float('contact.start_tolerance', lo=0.0, hi=0.1))
+
+
+# ---------------------------------------------------------------------------- inverse kinematics
+
+def solve_tcp_ik(robot: RobotModel, T_world_tcp: ArrayLike, q_seed: ArrayLike,
+                 pos_tol: float = 5e-4, ang_tol: float = math.radians(0.5),
+                 max_iterations: int = 200, damping: float = 1e-4, step: float = 1.0
+                 ) -> tuple[NDArray[np.float64], bool]:
+    """Damped least-squares IK of the robot's TCP frame to T_world_tcp (4, 4) from q_seed (7,),
+    staying inside the joint limits. Returns (q (7,) rad, converged)."""
+    M_des = pin.SE3(invert(robot.T_world_base) @ np.asarray(T_world_tcp, float))
+    model, data, fid = robot.model, robot.data, robot.tcp_id
+    q = np.clip(np.asarray(q_seed, float), robot.lower, robot.upper)
+    eye = np.eye(6)
+    for _ in range(max_iterations):
+        pin.framesForwardKinematics(model, data, q)
+        iMd = data.oMf[fid].actInv(M_des)
+        err = pin.log6(iMd).vector
+        if np.linalg.norm(err[:3]) < pos_tol and np.linalg.norm(err[3:]) < ang_tol:
+            return q, True
+        J = -pin.Jlog6(iMd.inverse()) @ pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
+        v = -J.T @ np.linalg.solve(J @ J.T + damping * eye, err)
+        q = np.clip(pin.integrate(model, q, v * step), robot.lower, robot.upper)
+    return q, False
+
+
+def solve_tcp_ik_restarts(robot: RobotModel, T_world_tcp: ArrayLike, seeds: Sequence[ArrayLike],
+                          restarts: int = 8, rng_seed: int = 0, **kw: float
+                          ) -> tuple[NDArray[np.float64], bool]:
+    """:func:`solve_tcp_ik` from each seed, then from seeded random configurations."""
+    rng = np.random.default_rng(rng_seed)
+    starts = [np.asarray(s, float) for s in seeds]
+    starts += [rng.uniform(robot.lower, robot.upper) for _ in range(restarts)]
+    q = starts[0]
+    for s in starts:
+        q, ok = solve_tcp_ik(robot, T_world_tcp, s, **kw)
+        if ok:
+            return q, True
+    return q, False
+
+
+# ---------------------------------------------------------------------------- validation
+
+def canonical_trajectory(names: Sequence[str], times: ArrayLike, positions: ArrayLike,
+                         arm_names: Sequence[str], q_now: NDArray[np.float64],
+                         lower: NDArray[np.float64], upper: NDArray[np.float64],
+                         vmax: NDArray[np.float64], s: MotionSettings
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Check a joint trajectory and return it as (times (K,) s from 0, positions (K, 7)) in
+    joint order 1..7, starting at the current position q_now. Raises RefusedError."""
+    names = list(names)
+    unknown = [n for n in names if n not in arm_names]
+    if unknown:
+        raise RefusedError(f'unknown joint names {unknown}; expected {list(arm_names)}')
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise RefusedError(f'duplicate joint names {dup}')
+    missing = [n for n in arm_names if n not in names]
+    if missing:
+        raise RefusedError(f'missing joints {missing}; a trajectory must name all 7')
+    t = np.asarray(times, float).reshape(-1)
+    Q = np.asarray(positions, float)
+    if t.size == 0:
+        raise RefusedError('trajectory has no points')
+    if Q.shape != (t.size, len(names)):
+        raise RefusedError(f'positions have shape {Q.shape}, expected ({t.size}, '
+                             f'{len(names)})')
+    bad = np.argwhere(~np.isfinite(Q))
+    if bad.size:
+        k, j = bad[0]
+        raise RefusedError(f'point {k} joint {names[j]} is {Q[k, j]} (NaN or inf)')
+    if not np.isfinite(t).all():
+        raise RefusedError('trajectory times contain NaN or inf')
+    if (t < 0).any() or (np.diff(t) <= 0).any():
+        raise RefusedError(f'trajectory times must be >= 0 and strictly increasing, got '
+                             f'{np.round(t, 4).tolist()}')
+    order = [names.index(n) for n in arm_names]
+    Q = Q[:, order]
+    for k in range(len(Q)):
+        out = np.flatnonzero((Q[k] < lower - 1e-9) | (Q[k] > upper + 1e-9))
+        if out.size:
+            j = out[0]
+            raise RefusedError(f'joint limit exceeded: point {k} {arm_names[j]} = '
+                                 f'{Q[k, j]:.4f} rad outside [{lower[j]:.4f}, {upper[j]:.4f}]')
+    if t[0] == 0.0:
+        gap = np.abs(Q[0] - q_now)
+        if gap.max() > s.start_tolerance:
+            j = int(gap.argmax())
+            raise RefusedError(f'first point at t = 0 is {gap[j]:.4f} rad from the current '
+                                 f'{arm_names[j]} position (tolerance {s.start_tolerance} rad)')
+        Q = Q.copy()
+        Q[0] = q_now
+    else:
+        t = np.concatenate([[0.0], t])
+        Q = np.vstack([q_now, Q])
+    check_velocities(t, Q, vmax, s.velocity_tolerance, arm_names)
+    return t, Q
+
+
+def check_velocities(t: NDArray[np.float64], Q: NDArray[np.float64], vmax: NDArray[np.float64],
+                     tolerance: float, names: Sequence[str], what: str = 'segment') -> None:
+    """Raise RefusedError if any segment of (t (K,), Q (K, 7)) is faster than vmax (7,)."""
+    if len(t) < 2:
+        return
+    vel = np.abs(np.diff(Q, axis=0)) / np.diff(t)[:, None]
+    ratio = vel / vmax
+    k, j = np.unravel_index(int(ratio.argmax()), ratio.shape)
+    if ratio[k, j] > tolerance:
+        raise RefusedError(f'velocity limit exceeded: {what} {k}->{k + 1} needs {names[j]} at '
+                             f'{vel[k, j]:.3f} rad/s > limit {vmax[j]:.3f} rad/s')
+
+
+def retime_for_limits(q_from: NDArray, q_to: NDArray, vmax: NDArray, scale: float,
+                      min_duration: float = 0.2) -> float:
+    """Duration (s) of a linear joint move q_from -> q_to at ``scale`` x the velocity limits."""
+    return max(min_duration, float(np.max(np.abs(q_to - q_from) / (vmax * scale))))
+
+
+# ---------------------------------------------------------------------------- execution
+
+class Runner:
+    """Steps the world along joint-space references, checking limits and collisions."""
+
+    def __init__(self, world: SimWorld, settings: MotionSettings,
+                 guard: Guard = contextlib.nullcontext):
+        self.world = world
+        self.s = settings
+        self.guard = guard
+        self.time = 0.0  # simulated seconds since the cell started
+        self._wall0: float | None = None
+        self._sim0 = 0.0
+        self.tracking_error = {'holder': 0.0, 'cleaner': 0.0}
+
+    def hold(self, arm: str, q: NDArray | None = None) -> None:
+        """Command an arm's motors to stay at q (7,) rad (default: where it is)."""
+        q = self.world.joint_positions(arm) if q is None else q
+        if self.s.drive == 'motors':
+            self.world.command_joints(arm, q, np.zeros(7), self.s.motor_gain)
+
+    def drive(self, arm: str, q: NDArray, qd: NDArray) -> None:
+        """One step with arm commanded to q (7,) at velocity qd (7,)."""
+        if self.s.drive == 'motors':
+            self.world.command_joints(arm, q, qd, self.s.motor_gain)
+            self.world.step()
+        else:
+            self.world.set_joints(arm, q)
+            self.world.sync_attached()
+        self.time += self.s.dt
+        self.tracking_error[arm] = float(np.max(np.abs(self.world.joint_positions(arm) - q)))
+        self._pace()
+
+    def _pace(self) -> None:
+        if not self.s.realtime:
+            return
+        now = time.monotonic()
+        if self._wall0 is None:
+            self._wall0, self._sim0 = now, self.time
+        ahead = (self.time - self._sim0) - (now - self._wall0)
+        if ahead > 0:
+            time.sleep(ahead)
+
+    def collision(self, tool_face_allowed: bool, moving: str | None = None) -> str | None:
+        hits = self.world.collisions(tool_face_allowed, self.s.face_band, moving)
+        return 'collision: ' + '; '.join(hits) if hits else None
+
+    def follow(self, arm: str, t: NDArray, Q: NDArray, stop: StopFlag,
+               tool_face_allowed: bool | None = None) -> tuple[str, float]:
+        """Track the piecewise-linear joint path (t (K,), Q (K, 7)). Returns (reason or '',
+        simulated duration).
+
+        tool_face_allowed: tool-face contact with the part is no collision; None: allowed only
+        while the tool is leaving a face contact it started in (lift-off after a contact path).
+        """
+        self._wall0 = None
+        leaving = False
+        if tool_face_allowed is None:
+            tool_face_allowed = False
+            with self.guard():
+                if not self.world.collisions(True, self.s.face_band):
+                    leaving = bool(self.world.collisions(False, self.s.face_band))
+        dt = self.s.dt
+        n = max(1, int(math.ceil((t[-1] - t[0]) / dt - 1e-9)))
+        seg_v = np.diff(Q, axis=0) / np.diff(t)[:, None] if len(t) > 1 else np.zeros((1, 7))
+        t0 = self.time
+        for i in range(1, n + 1):
+            if stop():
+                return 'stopped by driver/stop', self.time - t0
+            tau = min(t[0] + i * dt, t[-1])
+            k = min(int(np.searchsorted(t, tau, side='right')) - 1, len(t) - 2)
+            k = max(k, 0)
+            with self.guard():
+                q = (np.array([np.interp(tau, t, Q[:, j]) for j in range(7)])
+                     if len(t) > 1 else Q[0])
+                last = i == n or len(t) == 1
+                self.drive(arm, q, np.zeros(7) if last else seg_v[k])
+                if i % self.s.collision_every == 0 or i == n:
+                    hit = self.collision(tool_face_allowed or leaving, arm)
+                    if hit:
+                        self.hold(arm)
+                        return hit, self.time - t0
+                    if leaving and not self.world.collisions(False, self.s.face_band):
+                        leaving = False     # off the part: from now on any touch counts
+        return '', self.time - t0
+
+
+@dataclass
+class ContactPlan:
+    """A validated contact path: times (K,) s, poses (K, 4, 4) world TCP, joint waypoints
+    q (K, 7), position-Jacobian pseudo-inverses jpinv (K, 7, 3) (world axes)."""
+
+    times: NDArray[np.float64]
+    poses: NDArray[np.float64]
+    q: NDArray[np.float64]
+    jpinv: NDArray[np.float64]
+    process: ProcessParams
+
+
+def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
+                 times: ArrayLike, poses: ArrayLike, process: ProcessParams,
+                 q_now: NDArray[np.float64], vmax: NDArray[np.float64], s: MotionSettings
+                 ) -> ContactPlan:
+    """Validate a contact path against the part, the force limit, IK and velocity limits;
+    raises RefusedError naming the first problem."""
+    t = np.asarray(times, float).reshape(-1)
+    P = np.asarray(poses, float)
+    if P.ndim != 3 or P.shape[1:] != (4, 4) or len(P) != len(t):
+        raise RefusedError(f'contact path: expected K timed (4, 4) poses, got {P.shape}')
+    if len(P) < 2:
+        raise RefusedError(f'contact path needs at least 2 poses, got {len(P)}')
+    if not (np.isfinite(P).all() and np.isfinite(t).all()):
+        raise RefusedError('contact path has NaN or inf in its poses or stamps')
+    if process.normal_force > s.damage_force_limit:
+        raise RefusedError(f'normal_force {process.normal_force:g} N above the part\'s damage '
+                             f'limit {s.damage_force_limit:g} N')
+    if process.stiffness_z <= 0.0 or process.normal_force <= 0.0:
+        raise RefusedError('contact needs normal_force > 0 and stiffness_z > 0')
+    lengths = np.linalg.norm(np.diff(P[:, :3, 3], axis=0), axis=1)
+    if np.all(t == t[0]):  # untimed: the driver times it at process.speed
+        t = np.concatenate([[0.0], np.cumsum(lengths) / process.speed])
+    else:
+        t = t - t[0]
+    if (np.diff(t) <= 0).any():
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise RefusedError(f'contact path stamps must increase: pose {k + 1} at '
+                             f'{t[k + 1]:.4f} s is not after pose {k} at {t[k]:.4f} s')
+    speed = lengths / np.diff(t)
+    if speed.max() > s.max_contact_speed:
+        k = int(speed.argmax())
+        raise RefusedError(f'contact path segment {k}->{k + 1} moves at {speed[k]:.3f} m/s > '
+                             f'{s.max_contact_speed} m/s')
+    dist, normals = surface.closest(P[:, :3, 3])
+    off = np.flatnonzero(dist > s.surface_tolerance)
+    if off.size:
+        k = int(off[0])
+        raise RefusedError(f'contact path pose {k} is off the part: {dist[k] * 1000:.1f} mm '
+                             f'from its surface (tolerance {s.surface_tolerance * 1000:.1f} mm)')
+    cos_tilt = np.abs(np.einsum('ki,ki->k', P[:, :3, 2], normals))
+    tilted = np.flatnonzero(cos_tilt < math.cos(s.max_tilt))
+    if tilted.size:
+        k = int(tilted[0])
+        tilt = math.degrees(math.acos(min(1.0, cos_tilt[k])))
+        raise RefusedError(f'contact path pose {k}: tool axis {tilt:.1f} deg from the '
+                             f'surface normal (limit {math.degrees(s.max_tilt):.1f} deg)')
+    Q = np.zeros((len(P), 7))
+    seed = q_now
+    for k, T in enumerate(P):
+        q, ok = solve_tcp_ik(robot, T, seed, s.ik_position_tol, s.ik_orientation_tol,
+                             s.ik_max_iterations if k else 4 * s.ik_max_iterations,
+                             s.ik_damping)
+        if not ok and k == 0:
+            q, ok = solve_tcp_ik_restarts(robot, T, [seed, robot.home], restarts=8,
+                                          pos_tol=s.ik_position_tol,
+                                          ang_tol=s.ik_orientation_tol,
+                                          max_iterations=s.ik_max_iterations,
+                                          damping=s.ik_damping)
+        if not ok:
+            raise RefusedError(f'contact path pose {k} is out of reach of the cleaner '
+                                 f'(no IK solution within the joint limits)')
+        Q[k] = q
+        seed = q
+    names = world.arms['cleaner'].joint_names
+    check_velocities(t, Q, vmax, s.velocity_tolerance, names, what='contact path segment')
+    R_base = robot.T_world_base[:3, :3]
+    jp = np.zeros((len(P), 7, 3))
+    for k, q in enumerate(Q):
+        Jv = R_base @ robot.jacobian(q)[:3]
+        jp[k] = np.linalg.pinv(Jv, rcond=1e-3)
+    return ContactPlan(t, P, Q, jp, process)
+
+
+class SurfaceQuery:
+    """Closest-point queries on the part mesh at its current pose (open3d ray casting)."""
+
+    def __init__(self, vertices: ArrayLike, faces: ArrayLike,
+                 part_pose: Callable[[], NDArray[np.float64]]):
+        import open3d as o3d  # noqa: PLC0415
+
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(np.asarray(vertices, np.float32),
+                                  np.asarray(faces, np.uint32))
+        self._o3d = o3d
+        self._pose = part_pose
+
+    def closest(self, points_world: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(distance (N,) m, unit face normal (N, 3) world) of the closest surface point."""
+        T = self._pose()
+        Pw = np.asarray(points_world, float).reshape(-1, 3)
+        Pp = (Pw - T[:3, 3]) @ T[:3, :3]
+        ans = self._scene.compute_closest_points(
+            self._o3d.core.Tensor(Pp.astype(np.float32)))
+        pts = ans['points'].numpy().astype(float)
+        n = ans['primitive_normals'].numpy().astype(float) @ T[:3, :3].T
+        return np.linalg.norm(pts - Pp, axis=1), n
+
+    def cast(self, origin_part: ArrayLike, direction_part: ArrayLike, length: float
+             ) -> float | None:
+        """Distance (m) along a unit ray in the part frame to the part surface, or None if it
+        does not hit within ``length``."""
+        ray = np.concatenate([origin_part, direction_part]).astype(np.float32)[None]
+        t = float(self._scene.cast_rays(self._o3d.core.Tensor(ray))['t_hit'].numpy()[0])
+        return t if t <= length else None
+
+
+def run_contact(runner: Runner, robot_ik: RobotModel, plan: ContactPlan, stain: StainState,
+                model: AbrasionModel, surface: SurfaceQuery, stop: StopFlag,
+                on_force: Callable[[float], None] | None = None) -> MotionResult:
+    """Approach, follow the contact path with the oscillation overlaid, retract. Returns the
+    result (aborted on collision, velocity limit, damage force or stop). ``robot_ik`` is the
+    cleaner's kinematic model (TCP = tool face)."""
+    world, s = runner.world, runner.s
+    cleaner = world.arms['cleaner']
+    vmax = cleaner.velocity
+    t_start = runner.time
+    peak = 0.0
+
+    def result(outcome: str, reason: str = '', **values: object) -> MotionResult:
+        return MotionResult(outcome, reason, runner.time - t_start, peak, dict(values))
+
+    # approach: joint move to a pose retracted along -z, then straight in (face contact allowed)
+    retract = make_transform((0.0, 0.0, -s.approach_distance))
+    q_now = world.joint_positions('cleaner')
+    tcp_now = world.tcp_pose()
+    if np.linalg.norm(tcp_now[:3, 3] - plan.poses[0][:3, 3]) > s.contact_start_tolerance:
+        q_pre, ok = solve_tcp_ik(robot_ik, plan.poses[0] @ retract, plan.q[0],
+                                 s.ik_position_tol, s.ik_orientation_tol, s.ik_max_iterations,
+                                 s.ik_damping)
+        if not ok:
+            return result('refused', 'no IK solution for the approach pose above pose 0')
+        d1 = retime_for_limits(q_now, q_pre, vmax, s.free_speed_scale)
+        reason, _ = runner.follow('cleaner', np.array([0.0, d1]), np.vstack([q_now, q_pre]),
+                                  stop)
+        if reason:
+            return result('aborted', f'approach: {reason}')
+        d2 = max(s.approach_distance / s.approach_speed, 0.1)
+        reason, _ = runner.follow('cleaner', np.array([0.0, d2]), np.vstack([q_pre, plan.q[0]]),
+                                  stop, tool_face_allowed=True)
+        if reason:
+            return result('aborted', f'approach: {reason}')
+    else:
+        d = retime_for_limits(q_now, plan.q[0], vmax, s.free_speed_scale, 0.05)
+        reason, _ = runner.follow('cleaner', np.array([0.0, d]), np.vstack([q_now, plan.q[0]]),
+                                  stop, tool_face_allowed=True)
+        if reason:
+            return result('aborted', f'approach: {reason}')
+
+    # contact
+    proc = plan.process
+    T_part_inv = invert(world.part_pose())
+    t, Q, dt = plan.times, plan.q, s.dt
+    n = max(1, int(math.ceil(t[-1] / dt - 1e-9)))
+    offsets = model.oscillation_offsets(proc, np.arange(n + 1) * dt)
+    ray = 0.02 + model.c.max_deviation
+    prev_tcp: NDArray | None = None
+    q_prev = Q[0]
+    forces = []
+    runner._wall0 = None
+    contact_t0 = runner.time
+    wall0, cpu0 = time.perf_counter(), time.thread_time()
+    for i in range(1, n + 1):
+        if stop():
+            runner.hold('cleaner')
+            return result('aborted', 'stopped by driver/stop', contact_time=runner.time -
+                          contact_t0)
+        tau = min(i * dt, t[-1])
+        k = min(max(int(np.searchsorted(t, tau, side='right')) - 1, 0), len(t) - 2)
+        w = (tau - t[k]) / (t[k + 1] - t[k])
+        q_ref = (1 - w) * Q[k] + w * Q[k + 1]
+        T_ref = plan.poses[k] if w < 0.5 else plan.poses[k + 1]
+        jp = plan.jpinv[k] if w < 0.5 else plan.jpinv[k + 1]
+        q_cmd = q_ref + jp @ (T_ref[:3, :3] @ offsets[i])
+        qd = (q_cmd - q_prev) / dt
+        over = np.abs(qd) / vmax
+        if over.max() > s.velocity_tolerance * 1.5:
+            j = int(over.argmax())
+            runner.hold('cleaner')
+            return result('aborted', f'velocity limit exceeded during contact: '
+                          f'{cleaner.joint_names[j]} at {abs(qd[j]):.3f} rad/s > '
+                          f'{vmax[j]:.3f} rad/s (oscillation too fast?)')
+        if ((q_cmd < cleaner.lower) | (q_cmd > cleaner.upper)).any():
+            j = int(np.argmax(np.maximum(cleaner.lower - q_cmd, q_cmd - cleaner.upper)))
+            runner.hold('cleaner')
+            return result('aborted', f'joint limit reached during contact: '
+                          f'{cleaner.joint_names[j]} = {q_cmd[j]:.4f} rad')
+        q_prev = q_cmd
+        with runner.guard():
+            runner.drive('cleaner', q_cmd, qd)
+            T_tcp = T_part_inv @ world.tcp_pose()   # in the part frame
+            z, p_tcp = T_tcp[:3, 2], T_tcp[:3, 3]
+            dist = surface.cast(p_tcp - ray * z, z, 2 * ray)
+            force = 0.0
+            if dist is not None:
+                gap = dist - ray     # > 0: the surface lies beyond the tool face
+                force = float(model.normal_force(proc, gap)) + model.force_modulation(proc, tau)
+                force = max(force, 0.0)
+            speed = 0.0
+            if prev_tcp is not None:
+                v = (p_tcp - prev_tcp) / dt
+                speed = float(np.linalg.norm(v - (v @ z) * z))
+            prev_tcp = p_tcp
+            if dist is not None and force > 0.0:
+                stain.abrade(p_tcp + (dist - ray) * z, z, force, speed, dt)
+            forces.append(force)
+            peak = max(peak, force)
+            if on_force is not None:
+                on_force(force)
+            if force > s.damage_force_limit:
+                runner.hold('cleaner')
+                return result('aborted', f'contact force {force:.1f} N exceeded the part\'s '
+                              f'damage limit {s.damage_force_limit:g} N at t = {tau:.3f} s')
+            if i % s.collision_every == 0 or i == n:
+                hit_c = runner.collision(tool_face_allowed=True, moving='cleaner')
+                if hit_c:
+                    runner.hold('cleaner')
+                    return result('aborted', hit_c)
+    contact_time = runner.time - contact_t0
+    contact_wall = time.perf_counter() - wall0
+    contact_cpu = time.thread_time() - cpu0
+    if on_force is not None:
+        on_force(0.0)
+
+    # retract straight back along the tool axis
+    q_end = world.joint_positions('cleaner')
+    q_up, ok = solve_tcp_ik(robot_ik, plan.poses[-1] @ retract, q_end, s.ik_position_tol,
+                            s.ik_orientation_tol, s.ik_max_iterations, s.ik_damping)
+    if ok:
+        d = max(s.approach_distance / s.approach_speed, 0.1)
+        reason, _ = runner.follow('cleaner', np.array([0.0, d]), np.vstack([q_end, q_up]), stop,
+                                  tool_face_allowed=True)
+        if reason:
+            return result('aborted', f'retract: {reason}')
+    mean = float(np.mean(forces)) if forces else 0.0
+    return result('succeeded', '', contact_time=contact_time, contact_wall_time=contact_wall,
+                  contact_cpu_time=contact_cpu, mean_force=mean)
+

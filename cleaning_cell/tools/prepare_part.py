@@ -1,0 +1,305 @@
+"""Prepare a part once: build or load its mesh, subdivide, validate, stain; write it to a folder.
+
+Writes ``<out>/<name>/mesh.ply`` (triangle index = patch id), ``stain.npy`` ((F,) int8 passes,
+the ground truth) and ``part.json``; every node then loads the same files with
+:func:`load_prepared`.
+
+    python -m cleaning_cell.tools.prepare_part --part demo_bowl --out out/parts
+    python -m cleaning_cell.tools.prepare_part --mesh bowl.stl --max-face-area 1e-5 \\
+        --stain-faces 1000 --seed 1 --name foo
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.core.mesh import (
+    MeshError,
+    PartMesh,
+    load_mesh,
+    save_mesh,
+    subdivide_to_area,
+    validate_mesh,
+)
+from cleaning_cell.core.stain import generate_stain, stain_stats
+from cleaning_cell.core.surfaces import SURFACES, make_surface
+
+FORMAT = 'cleaning_cell.part/1'
+MESH_FILE, STAIN_FILE, INFO_FILE = 'mesh.ply', 'stain.npy', 'part.json'
+DEFAULT_STAIN_FRACTION = 0.064   # of the faces, --mesh without --stain-faces (demo: 1000/15.6k)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedPart:
+    """A prepared part: mesh, ground-truth stain (F,) int8 passes, the part.json dict, folder."""
+
+    mesh: PartMesh
+    stain: np.ndarray
+    info: dict = field(default_factory=dict)
+    folder: Path | None = None
+
+
+def part_names(config: str | os.PathLike = 'parts.yaml') -> list[str]:
+    """Names of the parts in ``config`` (``parts:`` keys)."""
+    return sorted(load_config(config).section('parts').data)
+
+
+def demo_part_name(config: str | os.PathLike = 'parts.yaml') -> str:
+    """The ``demo_part`` entry of ``config`` (the main job's built-in part)."""
+    cfg = load_config(config)
+    return cfg.get_str('demo_part', choices=sorted(cfg.section('parts').data))
+
+
+def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
+               max_face_area: float | None = None, stain_faces: int | None = None,
+               seed: int | None = None, n_blobs: int | None = None,
+               max_passes: int | None = None) -> PreparedPart:
+    """Build part ``part`` of ``config`` in memory (no files); keyword arguments override it.
+
+    Raises:
+        ConfigError: unknown part or a bad field (the message names file, field, value).
+        ValueError: a bad override or a stain that does not fit the mesh.
+    """
+    cfg = load_config(config)
+    parts = cfg.section('parts')
+    if part not in parts.data:
+        known = ', '.join(sorted(parts.data))
+        raise ConfigError(f'{cfg.source}: no part {part!r} (parts: {known})')
+    spec = parts.section(part)
+    generator = spec.get_str('generator', choices=list(SURFACES))
+    params = spec.get('params', {}) or {}
+    if not isinstance(params, dict):
+        raise ConfigError(f'{spec.source}: field \'params\': must be a mapping, got {params!r}')
+    area = _positive('max_face_area', max_face_area) if max_face_area is not None \
+        else spec.get_float('max_face_area', lo=1e-12, hi=1.0)
+    st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)
+    try:
+        mesh = make_surface(generator, **params, max_face_area=area, name=part)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{spec.source}: {exc}') from None
+    validate_mesh(mesh, f'{spec.source} (generated {generator})')
+    source = {'kind': 'generator', 'generator': generator, 'params': params,
+              'config': cfg.source}
+    return _finish(mesh, st, area, source)
+
+
+def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', *,
+                 mesh_path: str | os.PathLike | None = None, name: str | None = None,
+                 max_face_area: float | None = None, stain_faces: int | None = None,
+                 seed: int | None = None, n_blobs: int | None = None,
+                 max_passes: int | None = None, scale: float = 1.0,
+                 config: str | os.PathLike = 'parts.yaml') -> PreparedPart:
+    """Prepare a part and write ``<out>/<name>/{mesh.ply, stain.npy, part.json}``.
+
+    Either ``part`` (a name in ``config``; overrides as in :func:`build_part`) or ``mesh_path``
+    (an STL/OBJ/PLY in metres, or in other units with ``scale`` metres per file unit;
+    ``max_face_area`` defaults to the tool tip area pi d^2 / 4 of cell.yaml, ``stain_faces`` to
+    6.4 % of the faces, ``seed`` to 0).
+
+    Raises:
+        MeshError, ConfigError, ValueError: bad input, with a message naming it.
+    """
+    if (part is None) == (mesh_path is None):
+        raise ValueError('give exactly one of a part name or a mesh file')
+    if part is not None:
+        prepared = build_part(part, config, max_face_area=max_face_area,
+                              stain_faces=stain_faces, seed=seed, n_blobs=n_blobs,
+                              max_passes=max_passes)
+        label = name or part
+    else:
+        prepared = _prepare_file(Path(mesh_path), name, max_face_area, stain_faces, seed,
+                                 n_blobs, max_passes, scale)
+        label = prepared.mesh.name
+    return write_prepared(prepared, Path(out) / label, label)
+
+
+def write_prepared(prepared: PreparedPart, folder: str | os.PathLike,
+                   name: str | None = None) -> PreparedPart:
+    """Write mesh.ply, stain.npy and part.json into ``folder``; checks the PLY round trip."""
+    folder = Path(folder)
+    mesh = prepared.mesh if name is None else PartMesh(prepared.mesh.vertices,
+                                                       prepared.mesh.faces, name)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f'{folder}: cannot create output folder: {exc.strerror}') from None
+    save_mesh(mesh, folder / MESH_FILE)
+    back = load_mesh(folder / MESH_FILE, validate=False)
+    if not (np.array_equal(back.vertices, mesh.vertices)
+            and np.array_equal(back.faces, mesh.faces)):
+        raise MeshError(f'{folder / MESH_FILE}: written mesh does not read back identically')
+    np.save(folder / STAIN_FILE, np.asarray(prepared.stain, dtype=np.int8))
+    info = dict(prepared.info, name=mesh.name,
+                mesh_sha256=hashlib.sha256((folder / MESH_FILE).read_bytes()).hexdigest())
+    (folder / INFO_FILE).write_text(json.dumps(info, indent=2) + '\n')
+    return PreparedPart(mesh, prepared.stain, info, folder)
+
+
+def load_prepared(folder: str | os.PathLike) -> tuple[PartMesh, np.ndarray]:
+    """Load a prepared part folder: (mesh with the saved vertex/face order, (F,) int8 stain).
+
+    Raises:
+        MeshError: a missing/unreadable file or a stain that does not match the mesh.
+    """
+    folder = Path(folder)
+    info = read_part_info(folder)
+    mesh = load_mesh(folder / MESH_FILE, validate=False, name=info.get('name', folder.name))
+    path = folder / STAIN_FILE
+    try:
+        stain = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise MeshError(f'{path}: stain file not found') from None
+    except (OSError, ValueError) as exc:
+        raise MeshError(f'{path}: cannot read stain: {exc}') from None
+    if stain.shape != (mesh.n_faces,) or stain.dtype != np.int8:
+        raise MeshError(f'{path}: stain has shape {stain.shape} dtype {stain.dtype}, expected '
+                        f'({mesh.n_faces},) int8 for {folder / MESH_FILE}')
+    if info.get('n_faces') not in (None, mesh.n_faces):
+        raise MeshError(f'{folder / INFO_FILE}: n_faces {info["n_faces"]} but the mesh has '
+                        f'{mesh.n_faces}')
+    return mesh, stain
+
+
+def read_part_info(folder: str | os.PathLike) -> dict:
+    """The part.json of a prepared folder as a dict."""
+    path = Path(folder) / INFO_FILE
+    try:
+        info = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise MeshError(f'{path}: not a prepared part folder (part.json not found)') from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise MeshError(f'{path}: cannot read part info: {exc}') from None
+    if not isinstance(info, dict):
+        raise MeshError(f'{path}: part info must be a JSON object')
+    return info
+
+
+def summary(prepared: PreparedPart) -> str:
+    """One line describing a prepared part."""
+    i = prepared.info
+    s = i['stain']
+    per = '/'.join(str(s['faces_per_pass'].get(str(k), 0)) for k in range(1, s['max_passes'] + 1))
+    where = f' -> {prepared.folder}' if prepared.folder else ''
+    return (f'{i["name"]}: {i["n_faces"]} faces, {i["total_area"] * 1e4:.1f} cm^2, max face '
+            f'{i["face_area"]["max"] * 1e6:.2f} mm^2 (limit {i["max_face_area"] * 1e6:.2f}); '
+            f'stain {s["n_faces"]} faces, {s["area"] * 1e4:.1f} cm^2, passes 1..'
+            f'{s["max_passes"]}: {per}, seed {s["seed"]}{where}')
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line entry point; returns the exit code (2 on bad input)."""
+    parser = argparse.ArgumentParser(
+        prog='prepare_part', description='Write a prepared part mesh and its stain ground truth.')
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument('--part', help='a part name from config/parts.yaml')
+    src.add_argument('--mesh', help='an STL/OBJ/PLY mesh file (metres unless --scale)')
+    parser.add_argument('--out', default='out/parts', help='output root (default out/parts)')
+    parser.add_argument('--name', help='part name = output sub-folder (default part/file stem)')
+    parser.add_argument('--max-face-area', type=float, help='m^2; every face at most this')
+    parser.add_argument('--stain-faces', type=int, help='number of stained faces')
+    parser.add_argument('--seed', type=int, help='stain seed')
+    parser.add_argument('--blobs', type=int, help='number of stain blobs')
+    parser.add_argument('--max-passes', type=int, help='passes at the blob cores')
+    parser.add_argument('--scale', type=float, default=1.0,
+                        help='metres per mesh file unit (0.001 for a file in millimetres)')
+    parser.add_argument('--config', default='parts.yaml', help='parts YAML (default parts.yaml)')
+    args = parser.parse_args(argv)
+    try:
+        prepared = prepare_part(args.part, args.out, mesh_path=args.mesh, name=args.name,
+                                max_face_area=args.max_face_area, stain_faces=args.stain_faces,
+                                seed=args.seed, n_blobs=args.blobs, max_passes=args.max_passes,
+                                scale=args.scale, config=args.config)
+    except (MeshError, ConfigError, ValueError) as exc:
+        print(f'prepare_part: error: {exc}', file=sys.stderr)
+        return 2
+    print(summary(prepared))
+    return 0
+
+
+# --------------------------------------------------------------------------- helpers
+
+def _positive(field_name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0:
+        raise ValueError(f'{field_name} must be a positive number, got {value!r}')
+    return float(value)
+
+
+def _stain_spec(spec: Config | None, stain_faces: int | None, seed: int | None,
+                n_blobs: int | None, max_passes: int | None) -> dict:
+    """Stain settings: explicit values win over the config's ``stain`` section."""
+    st = spec.section('stain') if spec is not None and spec.has('stain') else None
+
+    def pick(key: str, value: int | None, default: int | None, lo: int, hi: int) -> int | None:
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f'{key} must be an integer in [{lo}, {hi}], got {value!r}')
+            return value
+        if st is not None and (default is None or st.has(key)):
+            return st.get_int(key, lo=lo, hi=hi)
+        return default
+
+    return {'n_faces': pick('n_faces', stain_faces, None if st else -1, 0, 2 ** 31),
+            'seed': pick('seed', seed, None if st else 0, 0, 2 ** 63 - 1),
+            'n_blobs': pick('n_blobs', n_blobs, 3, 1, 1000),
+            'max_passes': pick('max_passes', max_passes, 3, 1, 127)}
+
+
+def _prepare_file(path: Path, name: str | None, max_face_area: float | None,
+                  stain_faces: int | None, seed: int | None, n_blobs: int | None,
+                  max_passes: int | None, scale: float) -> PreparedPart:
+    src = str(path)
+    scale = _positive('scale', scale)
+    if max_face_area is None:
+        d = load_config('cell.yaml').get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
+        max_face_area = math.pi * d * d / 4.0
+    area = _positive('max_face_area', max_face_area)
+    st = _stain_spec(None, stain_faces, seed, n_blobs, max_passes)
+    raw = load_mesh(path, validate=False, name=name or path.stem)
+    raw = PartMesh(raw.vertices * scale, raw.faces, raw.name)
+    validate_mesh(raw, src)
+    mesh = subdivide_to_area(raw, area)
+    validate_mesh(mesh, f'{src} (subdivided)')
+    if st['n_faces'] == -1:
+        st['n_faces'] = round(DEFAULT_STAIN_FRACTION * mesh.n_faces)
+    source = {'kind': 'file', 'path': str(path.resolve()), 'scale': scale,
+              'n_faces_in_file': raw.n_faces}
+    return _finish(mesh, st, area, source)
+
+
+def _finish(mesh: PartMesh, st: dict, max_face_area: float, source: dict) -> PreparedPart:
+    if st['n_faces'] > mesh.n_faces:
+        raise ValueError(f'{mesh.name}: stain of {st["n_faces"]} faces does not fit a mesh of '
+                         f'{mesh.n_faces} faces')
+    stain = generate_stain(mesh, st['n_faces'], st['seed'], st['n_blobs'], st['max_passes'])
+    stats = stain_stats(mesh, stain)
+    a = mesh.face_areas
+    info = {
+        'format': FORMAT,
+        'name': mesh.name,
+        'source': source,
+        'n_vertices': mesh.n_vertices,
+        'n_faces': mesh.n_faces,
+        'total_area': mesh.total_area,
+        'face_area': {'min': float(a.min()), 'mean': float(a.mean()), 'max': float(a.max())},
+        'max_face_area': max_face_area,
+        'bounds': mesh.bounds.tolist(),
+        'stain': dict(stats, faces_per_pass={str(k): v for k, v in
+                                             stats['faces_per_pass'].items()},
+                      seed=st['seed'], n_blobs=st['n_blobs'], max_passes=st['max_passes']),
+        'files': {'mesh': MESH_FILE, 'stain': STAIN_FILE},
+    }
+    return PreparedPart(mesh, stain, info, None)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
