@@ -9,6 +9,7 @@ package_name = 'cleaning_cell'
 # spin until SIGINT); TOOLS are command-line programs. test/test_colcon_build.py reads both lists.
 NODES = [
     'sim_driver = cleaning_cell.nodes.sim_driver:main',
+    'perception = cleaning_cell.nodes.perception:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',

@@ -1,8 +1,5 @@
-"""Pinhole camera model: intrinsics, pose from eye/target, projection and back-projection.
-
-ROS-free; the optical frame is z forward, x right, y down (REP-103 ``*_optical_frame``). Also the
-OpenGL view/projection matrices a renderer (PyBullet) needs to draw exactly this camera.
-"""
+"""Pinhole camera (optical frame z forward, x right, y down): intrinsics, pose from eye/target,
+projection, back-projection, and the OpenGL matrices that make PyBullet draw this camera."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

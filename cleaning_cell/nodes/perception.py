@@ -1,0 +1,385 @@
+"""The ``perception`` node: on ``perception/observe`` capture a frame, localise the part, segment
+the stain and publish the pose, the per-triangle stain map, C_p and a debug image.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+from std_srvs.srv import Trigger
+
+from cleaning_cell import conversions as conv
+from cleaning_cell.config import ConfigError, load_config
+from cleaning_cell.core.camera_model import camera_from_config
+from cleaning_cell.core.cleaning_performance import (
+    cleaning_performance,
+    stain_image_from_triangles,
+    stained_area,
+)
+from cleaning_cell.core.localisation import (
+    LocalisationError,
+    LocalisationParams,
+    arm_capsules,
+    localise,
+    part_model,
+)
+from cleaning_cell.core.mesh import MeshError, PartMesh, load_mesh
+from cleaning_cell.core.robots import load_robot
+from cleaning_cell.core.stain_segmentation import SegmentationError, SegmentationParams, overlay
+from cleaning_cell.core.transforms import apply, make_transform
+from cleaning_cell.core.triangle_passes import VisibilityParams, stain_from_frame
+from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
+
+OPTICAL_FRAME = 'camera_color_optical_frame'
+
+
+def _descriptor(text: str, lo: float | None = None, hi: float | None = None,
+                integer: bool = False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text)
+    if lo is not None and integer:
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    elif lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
+
+
+class PerceptionNode(Node):
+    """Thin adapter: parameters -> messages -> core.localisation / triangle_passes -> messages."""
+
+    def __init__(self) -> None:
+        super().__init__('perception')
+        self.declare_parameter('part', '', _descriptor(
+            'part name in parts.yaml (default: its demo_part); used when part_folder and '
+            'mesh_file are empty'))
+        self.declare_parameter('part_folder', '', _descriptor(
+            'a prepared part folder (tools.prepare_part): only its mesh.ply is read'))
+        self.declare_parameter('mesh_file', '', _descriptor(
+            'a part mesh (PLY/STL/OBJ, metres); triangle index = patch id'))
+        self.declare_parameter('config_file', 'perception.yaml', _descriptor(
+            'perception YAML (name in config/ or a path)'))
+        self.declare_parameter('capture_timeout', 5.0, _descriptor(
+            's to wait for camera/capture to answer', 0.05, 120.0))
+        self.declare_parameter('frame_timeout', 5.0, _descriptor(
+            's to wait for a frame received after the request', 0.05, 120.0))
+        self.declare_parameter('use_capture_service', True, _descriptor(
+            'call camera/capture; false: wait for the next published frame'))
+        self.declare_parameter('use_prior', True, _descriptor(
+            'start ICP from holder/tcp_pose x grasp (cell.yaml) when a pose was received'))
+        self.declare_parameter('remove_arms', True, _descriptor(
+            'drop cloud points near the arms (holder/ and cleaner/joint_states + kinematics)'))
+        self.declare_parameter('arm_radius', 0.085, _descriptor(
+            'm, radius of the capsules around the arm links', 0.0, 0.5))
+        self.declare_parameter('n_clusters', 4, _descriptor(
+            'N_c: k-means clusters, passes 0 .. N_c - 1', 2, 8, integer=True))
+        self.add_on_set_parameters_callback(self._check_parameters)
+
+        cfg_name = self.get_parameter('config_file').value
+        self.cfg = load_config(cfg_name)
+        self.cell = load_config('cell.yaml')
+        self.camera = camera_from_config(self.cell)
+        self.loc_params = LocalisationParams.from_config(self.cfg)
+        self.seg_params = SegmentationParams.from_config(self.cfg)
+        self.vis_params = VisibilityParams.from_config(
+            self.cfg, self.cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0))
+        self.T_flange_part = make_transform(self.cell.get_vector('grasp.xyz', 3),
+                                            self.cell.get_vector('grasp.rpy', 3))
+        self.mesh = self._load_mesh()
+        self.model = part_model(self.mesh, self.loc_params)
+        self.passes: np.ndarray | None = None      # current per-triangle estimate
+        self.observed = np.zeros(self.mesh.n_faces, bool)
+
+        self._lock = threading.Condition()
+        self._rgb = self._cloud = self._info = None
+        self._holder_pose = None
+        self._frame_count = 0                        # clouds received
+        self._image_count = 0                        # colour images received
+        group = ReentrantCallbackGroup()
+        self.create_subscription(Image, 'camera/color/image_raw', self.on_image, CAMERA,
+                                 callback_group=group)
+        self.create_subscription(PointCloud2, 'camera/depth/points', self.on_cloud, CAMERA,
+                                 callback_group=group)
+        self.create_subscription(CameraInfo, 'camera/color/camera_info', self.on_info,
+                                 CAMERA, callback_group=group)
+        self.create_subscription(PoseStamped, 'holder/tcp_pose', self.on_holder_pose,
+                                 SENSOR, callback_group=group)
+        self.robots = {arm: load_robot(arm, self.cell) for arm in ('holder', 'cleaner')}
+        self._joints: dict[str, np.ndarray] = {}
+        for arm in self.robots:
+            self.create_subscription(JointState, f'{arm}/joint_states',
+                                     lambda m, a=arm: self.on_joint_state(a, m), SENSOR,
+                                     callback_group=group)
+        self.capture_client = self.create_client(Trigger, 'camera/capture',
+                                                 callback_group=group)
+        self.pub_pose = self.create_publisher(PoseStamped, 'part/pose', LATCHED)
+        self.pub_patches = self.create_publisher(PointCloud2, 'stain/patches', LATCHED)
+        self.pub_perf = self.create_publisher(DiagnosticStatus, 'cleaning/performance',
+                                              LATCHED)
+        self.pub_debug = self.create_publisher(Image, 'perception/debug_image', LATCHED)
+        self.create_service(Trigger, 'perception/observe', self.on_observe,
+                            callback_group=group)
+        self.get_logger().info(f'perception ready: part {self.mesh.name!r} '
+                               f'({self.mesh.n_faces} triangles), N_c {self._n_clusters()}')
+
+    # ------------------------------------------------------------------ parameters
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name in ('capture_timeout', 'frame_timeout') and not (
+                    isinstance(p.value, float) and 0.05 <= p.value <= 120.0):
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} must be in [0.05, 120] s, '
+                                                  f'got {p.value!r}')
+            if p.name == 'n_clusters' and not (isinstance(p.value, int) and 2 <= p.value <= 8):
+                return SetParametersResult(successful=False,
+                                           reason=f'n_clusters must be in 2..8, got {p.value!r}')
+            if (p.name in ('part', 'part_folder', 'mesh_file', 'config_file')
+                    and self.executor is not None):
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} is read at start-up only')
+        return SetParametersResult(successful=True)
+
+    def _n_clusters(self) -> int:
+        return int(self.get_parameter('n_clusters').value)
+
+    def _load_mesh(self) -> PartMesh:
+        """The part mesh, with the same triangle order as the driver's: a prepared folder's
+        mesh.ply, a mesh file, or the parts.yaml part built as tools.prepare_part builds it
+        (the stain is never read: perception measures it)."""
+        folder = self.get_parameter('part_folder').value
+        path = self.get_parameter('mesh_file').value
+        try:
+            if folder:
+                return load_mesh(Path(folder) / 'mesh.ply', validate=False,
+                                 name=Path(folder).name)
+            if path:
+                return load_mesh(Path(path))
+            parts = load_config('parts.yaml')
+            name = self.get_parameter('part').value or parts.get_str('demo_part')
+            spec = parts.section(f'parts.{name}') if parts.has(f'parts.{name}') else None
+            if spec is None:
+                raise ConfigError(f'{parts.source}: no part {name!r}')
+            from cleaning_cell.core.surfaces import make_surface  # noqa: PLC0415
+
+            return make_surface(spec.get_str('generator'), **(spec.get('params', {}) or {}),
+                                max_face_area=spec.get_float('max_face_area', lo=1e-12),
+                                name=name)
+        except (MeshError, ValueError, TypeError) as exc:
+            raise ConfigError(f'perception: cannot load the part: {exc}') from None
+
+    # ------------------------------------------------------------------ inputs
+    def on_image(self, msg: Image) -> None:
+        with self._lock:
+            self._rgb = msg
+            self._image_count += 1
+            self._lock.notify_all()
+
+    def on_cloud(self, msg: PointCloud2) -> None:
+        with self._lock:
+            self._cloud = msg
+            self._frame_count += 1
+            self._lock.notify_all()
+
+    def on_info(self, msg: CameraInfo) -> None:
+        self._info = msg
+
+    def on_holder_pose(self, msg: PoseStamped) -> None:
+        self._holder_pose = msg
+
+    def on_joint_state(self, arm: str, msg: JointState) -> None:
+        prefix = self.cell.get_str(f'robots.{arm}.joint_prefix', f'{arm}_joint_')
+        pos = dict(zip(msg.name, msg.position, strict=False))
+        names = [f'{prefix}{k}' for k in range(1, 8)]
+        if all(n in pos for n in names):
+            self._joints[arm] = np.array([pos[n] for n in names])
+
+    def _arm_capsules(self) -> list:
+        """Capsules around both arms' links from their last joint states (none if unknown)."""
+        if not self.get_parameter('remove_arms').value:
+            return []
+        radius = float(self.get_parameter('arm_radius').value)
+        caps = []
+        for arm, q in dict(self._joints).items():
+            r = self.robots[arm]
+            pts = np.vstack([r.T_world_base[:3, 3], apply(r.T_world_base, r.joint_origins(q)),
+                             r.fk_world(q)[:3, 3]])
+            caps += arm_capsules(pts, radius, 0.03 if arm == 'cleaner' else None)
+        return caps
+
+    # ------------------------------------------------------------------ observe
+    def on_observe(self, request: Trigger.Request, response: Trigger.Response
+                   ) -> Trigger.Response:
+        """Capture, localise, segment, publish; any failure is success=False + the reason."""
+        t = {}
+        try:
+            t0 = time.perf_counter()
+            rgb_msg, cloud_msg = self._fresh_frame()
+            t['capture'] = time.perf_counter() - t0
+            response.success, response.message = self._process(rgb_msg, cloud_msg, t)
+        except (LocalisationError, SegmentationError, TimeoutError, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+        except Exception as exc:  # keep serving whatever happens; say what it was
+            self.get_logger().error(f'observe failed unexpectedly: {exc!r}')
+            response.success, response.message = False, f'internal error: {exc!r}'
+        steps = ', '.join(f'{k} {v:.3f} s' for k, v in t.items())
+        if response.success:
+            self.get_logger().info(f'observe: ok: {response.message} [{steps}]')
+        else:
+            self.get_logger().warning(f'observe: refused: {response.message} [{steps}]')
+        return response
+
+    def _fresh_frame(self) -> tuple[Image, PointCloud2]:
+        """A colour image and cloud received after this request (after calling capture)."""
+        with self._lock:
+            start, start_image = self._frame_count, self._image_count
+        if self.get_parameter('use_capture_service').value:
+            timeout = float(self.get_parameter('capture_timeout').value)
+            if not self.capture_client.wait_for_service(timeout_sec=min(timeout, 1.0)):
+                raise TimeoutError('camera/capture is not available: is the camera driver '
+                                   'running?')
+            done = threading.Event()
+            future = self.capture_client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _f: done.set())
+            if not done.wait(timeout):
+                future.cancel()
+                raise TimeoutError(f'camera/capture did not answer within {timeout:g} s')
+            result = future.result()
+            if result is None or not result.success:
+                why = result.message if result is not None else 'no result'
+                raise TimeoutError(f'camera/capture failed: {why}')
+        timeout = float(self.get_parameter('frame_timeout').value)
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while True:        # both received after the request, same stamp if possible
+                fresh = self._frame_count > start and self._image_count > start_image
+                if fresh and self._rgb.header.stamp == self._cloud.header.stamp:
+                    break
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    if fresh:
+                        break        # stamps differ: take the latest fresh pair
+                    missing = [t for t, n, s0 in (
+                        ('camera/depth/points', self._frame_count, start),
+                        ('camera/color/image_raw', self._image_count, start_image)) if n <= s0]
+                    raise TimeoutError(f'no new frame on {" and ".join(missing)} within '
+                                       f'{timeout:g} s of the request')
+                self._lock.wait(min(remaining, 0.05))
+            return self._rgb, self._cloud
+
+    def _process(self, rgb_msg: Image, cloud_msg: PointCloud2, t: dict
+                 ) -> tuple[bool, str]:
+        t0 = time.perf_counter()
+        rgb = conv.rgb_from_image(rgb_msg)
+        cloud = conv.xyz_from_pointcloud2(cloud_msg).astype(np.float64)
+        camera = self.camera
+        if self._info is not None:
+            K, w, h = conv.intrinsics_from_camera_info(self._info)
+            camera = camera.with_intrinsics(K, w, h)
+        if cloud.shape != (camera.height, camera.width, 3):
+            if cloud.size == 0 or not np.isfinite(cloud).any():
+                raise LocalisationError('empty cloud: the depth image has no valid points')
+            raise ValueError(f'camera/depth/points: expected an organised {camera.height}x'
+                             f'{camera.width} cloud, got shape {cloud.shape}')
+        if rgb.shape[:2] != (camera.height, camera.width):
+            raise ValueError(f'camera/color/image_raw: expected {camera.width}x{camera.height},'
+                             f' got {rgb.shape[1]}x{rgb.shape[0]}')
+        prior = None
+        if self.get_parameter('use_prior').value and self._holder_pose is not None:
+            prior = conv.matrix_from_pose(self._holder_pose.pose) @ self.T_flange_part
+        t['convert'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        loc = localise(cloud, camera, self.model, self.loc_params, prior, self._arm_capsules())
+        t['localise'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        seg_params = SegmentationParams(**{**self.seg_params.__dict__,
+                                           'n_clusters': self._n_clusters()})
+        depth = cloud[..., 2]
+        frame = stain_from_frame(self.model.projector, loc.T_camera_part, camera, rgb, depth,
+                                 self.passes, seg_params, self.vis_params)
+        t['segment'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        view, est = frame.view, frame.estimate
+        region = view.visible
+        before_passes = self.passes if self.passes is not None else est.passes
+        # both binary images in this view, from the per-triangle maps before and after, so the
+        # part may have moved between observations (first observation: before = after)
+        perf = cleaning_performance(
+            stain_image_from_triangles(view.triangle_ids, before_passes) & region,
+            stain_image_from_triangles(view.triangle_ids, est.passes) & region, region)
+        first = self.passes is None
+        self.passes = est.passes
+        self.observed = est.observed
+        area = stained_area(self.mesh, self.passes)
+        stamp = cloud_msg.header.stamp
+        self.pub_pose.publish(conv.pose_stamped_from_matrix(loc.T_world_part, 'world', stamp))
+        self.pub_patches.publish(self._patches_msg(stamp))
+        values = {**perf.as_dict(), 'stained_area_m2': area, 'fitness': loc.fitness,
+                  'inlier_rmse_m': loc.inlier_rmse}
+        self.pub_perf.publish(conv.diagnostic_status(
+            'perception', 'ok', 'first observation: no previous stain to compare' if first
+            else 'C_p against the previous observation', values))
+        self.pub_debug.publish(conv.image_from_rgb(overlay(rgb, frame.segmentation.labels),
+                                                   OPTICAL_FRAME, stamp))
+        t['publish'] = time.perf_counter() - t0
+        n_stained = int((self.passes > 0).sum())
+        msg = (f'part at fitness {loc.fitness:.2f}, RMSE {loc.inlier_rmse * 1000:.1f} mm'
+               f'{" (from prior)" if loc.used_prior else ""}; {int(est.observed.sum())} '
+               f'triangles observed, {n_stained} stained ({area * 1e4:.1f} cm^2); '
+               f'C_p {perf.c_p:.4f}')
+        if loc.note:
+            msg += f'; {loc.note}'
+        return True, msg
+
+    def _patches_msg(self, stamp) -> PointCloud2:
+        """stain/patches: one point per stained triangle (frame ``part``)."""
+        ids = np.flatnonzero(self.passes > 0)
+        c = self.mesh.face_centroids[ids].astype(np.float32)
+        n = self.mesh.face_normals[ids].astype(np.float32)
+        return conv.pointcloud2_from_fields({
+            'x': c[:, 0], 'y': c[:, 1], 'z': c[:, 2],
+            'normal_x': n[:, 0], 'normal_y': n[:, 1], 'normal_z': n[:, 2],
+            'area': self.mesh.face_areas[ids].astype(np.float32),
+            'triangle_id': ids.astype(np.uint32),
+            'passes': self.passes[ids].astype(np.uint8),
+            'observed': self.observed[ids].astype(np.uint8)}, 'part', stamp)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = PerceptionNode()
+        except ConfigError as exc:
+            print(f'perception: {exc}', flush=True)
+            raise SystemExit(1) from None
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
