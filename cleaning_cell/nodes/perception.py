@@ -26,25 +26,12 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.camera_model import camera_from_config
-from cleaning_cell.core.cleaning_performance import (
-    cleaning_performance,
-    stain_image_from_triangles,
-    stained_area,
-)
-from cleaning_cell.core.localisation import (
-    LocalisationError,
-    LocalisationParams,
-    arm_capsules,
-    localise,
-    part_model,
-)
+from cleaning_cell.core.localisation import LocalisationError
 from cleaning_cell.core.mesh import MeshError, PartMesh, load_mesh
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.stain_segmentation import SegmentationError, SegmentationParams, overlay
-from cleaning_cell.core.transforms import apply, make_transform
-from cleaning_cell.core.triangle_passes import VisibilityParams, stain_from_frame
+from cleaning_cell.core.observation import StainObserver
+from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
+from cleaning_cell.tools.prepare_part import build_part, demo_part_name
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
 
@@ -92,17 +79,10 @@ class PerceptionNode(Node):
         cfg_name = self.get_parameter('config_file').value
         self.cfg = load_config(cfg_name)
         self.cell = load_config('cell.yaml')
-        self.camera = camera_from_config(self.cell)
-        self.loc_params = LocalisationParams.from_config(self.cfg)
-        self.seg_params = SegmentationParams.from_config(self.cfg)
-        self.vis_params = VisibilityParams.from_config(
-            self.cfg, self.cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0))
-        self.T_flange_part = make_transform(self.cell.get_vector('grasp.xyz', 3),
-                                            self.cell.get_vector('grasp.rpy', 3))
         self.mesh = self._load_mesh()
-        self.model = part_model(self.mesh, self.loc_params)
-        self.passes: np.ndarray | None = None      # current per-triangle estimate
-        self.observed = np.zeros(self.mesh.n_faces, bool)
+        # the core pipeline (localise, segment, fuse, C_p) and its per-triangle state
+        self.observer = StainObserver.from_config(self.mesh, self.cfg, self.cell)
+        self.camera = self.observer.camera
 
         self._lock = threading.Condition()
         self._rgb = self._cloud = self._info = None
@@ -118,9 +98,8 @@ class PerceptionNode(Node):
                                  CAMERA, callback_group=group)
         self.create_subscription(PoseStamped, 'holder/tcp_pose', self.on_holder_pose,
                                  SENSOR, callback_group=group)
-        self.robots = {arm: load_robot(arm, self.cell) for arm in ('holder', 'cleaner')}
         self._joints: dict[str, np.ndarray] = {}
-        for arm in self.robots:
+        for arm in ('holder', 'cleaner'):
             self.create_subscription(JointState, f'{arm}/joint_states',
                                      lambda m, a=arm: self.on_joint_state(a, m), SENSOR,
                                      callback_group=group)
@@ -168,16 +147,8 @@ class PerceptionNode(Node):
                                  name=Path(folder).name)
             if path:
                 return load_mesh(Path(path))
-            parts = load_config('parts.yaml')
-            name = self.get_parameter('part').value or parts.get_str('demo_part')
-            spec = parts.section(f'parts.{name}') if parts.has(f'parts.{name}') else None
-            if spec is None:
-                raise ConfigError(f'{parts.source}: no part {name!r}')
-            from cleaning_cell.core.surfaces import make_surface  # noqa: PLC0415
-
-            return make_surface(spec.get_str('generator'), **(spec.get('params', {}) or {}),
-                                max_face_area=spec.get_float('max_face_area', lo=1e-12),
-                                name=name)
+            name = self.get_parameter('part').value or demo_part_name()
+            return build_part(name).mesh  # exactly what prepare_part (and the driver) builds
         except (MeshError, ValueError, TypeError) as exc:
             raise ConfigError(f'perception: cannot load the part: {exc}') from None
 
@@ -206,19 +177,6 @@ class PerceptionNode(Node):
         names = [f'{prefix}{k}' for k in range(1, 8)]
         if all(n in pos for n in names):
             self._joints[arm] = np.array([pos[n] for n in names])
-
-    def _arm_capsules(self) -> list:
-        """Capsules around both arms' links from their last joint states (none if unknown)."""
-        if not self.get_parameter('remove_arms').value:
-            return []
-        radius = float(self.get_parameter('arm_radius').value)
-        caps = []
-        for arm, q in dict(self._joints).items():
-            r = self.robots[arm]
-            pts = np.vstack([r.T_world_base[:3, 3], apply(r.T_world_base, r.joint_origins(q)),
-                             r.fk_world(q)[:3, 3]])
-            caps += arm_capsules(pts, radius, 0.03 if arm == 'cleaner' else None)
-        return caps
 
     # ------------------------------------------------------------------ observe
     def on_observe(self, request: Trigger.Request, response: Trigger.Response
@@ -299,48 +257,32 @@ class PerceptionNode(Node):
                              f' got {rgb.shape[1]}x{rgb.shape[0]}')
         prior = None
         if self.get_parameter('use_prior').value and self._holder_pose is not None:
-            prior = conv.matrix_from_pose(self._holder_pose.pose) @ self.T_flange_part
+            prior = self.observer.prior_from_flange(
+                conv.matrix_from_pose(self._holder_pose.pose))
+        joints = dict(self._joints) if self.get_parameter('remove_arms').value else {}
+        self.observer.arm_radius = float(self.get_parameter('arm_radius').value)
         t['convert'] = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        loc = localise(cloud, camera, self.model, self.loc_params, prior, self._arm_capsules())
-        t['localise'] = time.perf_counter() - t0
+        obs = self.observer.observe(rgb, cloud, camera, prior, joints, self._n_clusters())
+        t.update(obs.timings)
 
         t0 = time.perf_counter()
-        seg_params = SegmentationParams(**{**self.seg_params.__dict__,
-                                           'n_clusters': self._n_clusters()})
-        depth = cloud[..., 2]
-        frame = stain_from_frame(self.model.projector, loc.T_camera_part, camera, rgb, depth,
-                                 self.passes, seg_params, self.vis_params)
-        t['segment'] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        view, est = frame.view, frame.estimate
-        region = view.visible
-        before_passes = self.passes if self.passes is not None else est.passes
-        # both binary images in this view, from the per-triangle maps before and after, so the
-        # part may have moved between observations (first observation: before = after)
-        perf = cleaning_performance(
-            stain_image_from_triangles(view.triangle_ids, before_passes) & region,
-            stain_image_from_triangles(view.triangle_ids, est.passes) & region, region)
-        first = self.passes is None
-        self.passes = est.passes
-        self.observed = est.observed
-        area = stained_area(self.mesh, self.passes)
+        loc, perf, area = obs.localisation, obs.performance, obs.stained_area
         stamp = cloud_msg.header.stamp
         self.pub_pose.publish(conv.pose_stamped_from_matrix(loc.T_world_part, 'world', stamp))
         self.pub_patches.publish(self._patches_msg(stamp))
         values = {**perf.as_dict(), 'stained_area_m2': area, 'fitness': loc.fitness,
                   'inlier_rmse_m': loc.inlier_rmse}
         self.pub_perf.publish(conv.diagnostic_status(
-            'perception', 'ok', 'first observation: no previous stain to compare' if first
+            'perception', 'ok', 'first observation: no previous stain to compare' if obs.first
             else 'C_p against the previous observation', values))
-        self.pub_debug.publish(conv.image_from_rgb(overlay(rgb, frame.segmentation.labels),
+        self.pub_debug.publish(conv.image_from_rgb(overlay(rgb, obs.frame.segmentation.labels),
                                                    OPTICAL_FRAME, stamp))
         t['publish'] = time.perf_counter() - t0
-        n_stained = int((self.passes > 0).sum())
+        n_stained = int((obs.passes > 0).sum())
+        n_seen = int(obs.frame.estimate.observed.sum())
         msg = (f'part at fitness {loc.fitness:.2f}, RMSE {loc.inlier_rmse * 1000:.1f} mm'
-               f'{" (from prior)" if loc.used_prior else ""}; {int(est.observed.sum())} '
+               f'{" (from prior)" if loc.used_prior else ""}; {n_seen} '
                f'triangles observed, {n_stained} stained ({area * 1e4:.1f} cm^2); '
                f'C_p {perf.c_p:.4f}')
         if loc.note:
@@ -349,7 +291,8 @@ class PerceptionNode(Node):
 
     def _patches_msg(self, stamp) -> PointCloud2:
         """stain/patches: one point per stained triangle (frame ``part``)."""
-        ids = np.flatnonzero(self.passes > 0)
+        passes, observed = self.observer.passes, self.observer.observed
+        ids = np.flatnonzero(passes > 0)
         c = self.mesh.face_centroids[ids].astype(np.float32)
         n = self.mesh.face_normals[ids].astype(np.float32)
         return conv.pointcloud2_from_fields({
@@ -357,8 +300,8 @@ class PerceptionNode(Node):
             'normal_x': n[:, 0], 'normal_y': n[:, 1], 'normal_z': n[:, 2],
             'area': self.mesh.face_areas[ids].astype(np.float32),
             'triangle_id': ids.astype(np.uint32),
-            'passes': self.passes[ids].astype(np.uint8),
-            'observed': self.observed[ids].astype(np.uint8)}, 'part', stamp)
+            'passes': passes[ids].astype(np.uint8),
+            'observed': observed[ids].astype(np.uint8)}, 'part', stamp)
 
 
 def main(args: list[str] | None = None) -> None:

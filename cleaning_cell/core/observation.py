@@ -1,0 +1,156 @@
+"""One observation of the part (§VII) end to end: localise by ICP, segment the stain, update the
+per-triangle passes, and measure C_p against the previous observation. ROS-free; the perception
+node and the in-process job both call :class:`StainObserver`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.config import Config
+from cleaning_cell.core.camera_model import CameraModel, camera_from_config
+from cleaning_cell.core.cleaning_performance import (
+    CleaningPerformance,
+    cleaning_performance,
+    stain_image_from_triangles,
+    stained_area,
+)
+from cleaning_cell.core.localisation import (
+    LocalisationParams,
+    LocalisationResult,
+    arm_capsules,
+    localise,
+    part_model,
+)
+from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.robots import RobotModel, load_robot
+from cleaning_cell.core.stain_segmentation import SegmentationParams
+from cleaning_cell.core.transforms import apply, make_transform
+from cleaning_cell.core.triangle_passes import FrameStain, VisibilityParams, stain_from_frame
+
+
+@dataclass
+class Observation:
+    """The result of one observation.
+
+    Attributes:
+        localisation: pose (T_world_part, T_camera_part), fitness, RMSE, timings.
+        frame: segmentation, visible triangles, the per-triangle estimate of this view.
+        performance: C_p, C0, C1, Ih, Iw against the previous observation (0 on the first).
+        passes: (F,) passes still needed per triangle after fusing this view (int).
+        observed: (F,) bool, triangles ever observed.
+        stained_area: m^2 of triangles with passes > 0.
+        first: no previous observation to compare with.
+        timings: s per step ('localise', 'segment', 'performance').
+    """
+
+    localisation: LocalisationResult
+    frame: FrameStain
+    performance: CleaningPerformance
+    passes: NDArray[np.int64]
+    observed: NDArray[np.bool_]
+    stained_area: float
+    first: bool
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def T_world_part(self) -> NDArray[np.float64]:
+        return self.localisation.T_world_part
+
+
+class StainObserver:
+    """Localise + segment + fuse, keeping the per-triangle passes between observations.
+
+    Args:
+        mesh: the prepared part mesh (triangle index = patch id).
+        camera: intrinsics and pose of the RGB-D camera.
+        robots: arms whose links are cut out of the cloud ({'holder': ..., 'cleaner': ...}).
+        T_flange_part: the grasp (4, 4), for a prior from the holder's flange pose.
+        arm_radius: m, capsule radius around the arm links.
+    """
+
+    def __init__(self, mesh: PartMesh, camera: CameraModel, loc_params: LocalisationParams,
+                 seg_params: SegmentationParams, vis_params: VisibilityParams,
+                 robots: dict[str, RobotModel] | None = None,
+                 T_flange_part: ArrayLike | None = None, arm_radius: float = 0.085):
+        self.mesh = mesh
+        self.camera = camera
+        self.loc_params = loc_params
+        self.seg_params = seg_params
+        self.vis_params = vis_params
+        self.robots = robots or {}
+        self.T_flange_part = (np.eye(4) if T_flange_part is None
+                              else np.asarray(T_flange_part, float))
+        self.arm_radius = arm_radius
+        self.model = part_model(mesh, loc_params)
+        self.passes: NDArray[np.int64] | None = None
+        self.observed = np.zeros(mesh.n_faces, bool)
+
+    @classmethod
+    def from_config(cls, mesh: PartMesh, perception: Config, cell: Config) -> StainObserver:
+        """From perception.yaml and cell.yaml (camera, grasp, both arms)."""
+        return cls(mesh, camera_from_config(cell), LocalisationParams.from_config(perception),
+                   SegmentationParams.from_config(perception),
+                   VisibilityParams.from_config(
+                       perception, cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0)),
+                   {arm: load_robot(arm, cell) for arm in ('holder', 'cleaner')},
+                   make_transform(cell.get_vector('grasp.xyz', 3),
+                                  cell.get_vector('grasp.rpy', 3)))
+
+    def prior_from_flange(self, T_world_flange: ArrayLike) -> NDArray[np.float64]:
+        """Prior part pose from the holder's flange pose (4, 4) and the grasp."""
+        return np.asarray(T_world_flange, float) @ self.T_flange_part
+
+    def capsules(self, joints: dict[str, ArrayLike]) -> list:
+        """Capsules around the links of each arm at joint positions ``joints[arm]`` (7,)."""
+        caps = []
+        for arm, q in joints.items():
+            r = self.robots.get(arm)
+            if r is None or self.arm_radius <= 0:
+                continue
+            q = np.asarray(q, float)
+            pts = np.vstack([r.T_world_base[:3, 3], apply(r.T_world_base, r.joint_origins(q)),
+                             r.fk_world(q)[:3, 3]])
+            caps += arm_capsules(pts, self.arm_radius, 0.03 if arm == 'cleaner' else None)
+        return caps
+
+    def observe(self, rgb: ArrayLike, cloud: ArrayLike, camera: CameraModel | None = None,
+                prior: ArrayLike | None = None, joints: dict[str, ArrayLike] | None = None,
+                n_clusters: int | None = None) -> Observation:
+        """Observe one frame: rgb (H, W, 3) uint8, cloud (H, W, 3) optical frame, m (NaN = none).
+
+        Raises:
+            LocalisationError, SegmentationError, ValueError: with the reason; the state
+            (passes, observed) is unchanged then.
+        """
+        cam = camera or self.camera
+        cloud = np.asarray(cloud, float)
+        t: dict[str, float] = {}
+        t0 = time.perf_counter()
+        loc = localise(cloud, cam, self.model, self.loc_params, prior,
+                       self.capsules(joints or {}))
+        t['localise'] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        seg = (self.seg_params if n_clusters is None
+               else replace(self.seg_params, n_clusters=int(n_clusters)))
+        frame = stain_from_frame(self.model.projector, loc.T_camera_part, cam, rgb,
+                                 cloud[..., 2], self.passes, seg, self.vis_params)
+        t['segment'] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        view, est = frame.view, frame.estimate
+        region = view.visible
+        first = self.passes is None
+        # both binary images in this view, drawn from the per-triangle maps before and after,
+        # so the part may have moved between observations (first observation: before = after)
+        before = est.passes if first else self.passes
+        perf = cleaning_performance(stain_image_from_triangles(view.triangle_ids, before) & region,
+                                    stain_image_from_triangles(view.triangle_ids, est.passes)
+                                    & region, region)
+        self.passes = np.asarray(est.passes).astype(np.int64)
+        self.observed = np.asarray(est.observed, bool)
+        t['performance'] = time.perf_counter() - t0
+        return Observation(loc, frame, perf, self.passes.copy(), self.observed.copy(),
+                           stained_area(self.mesh, self.passes), first, t)
