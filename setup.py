@@ -10,6 +10,7 @@ package_name = 'cleaning_cell'
 NODES = [
     'sim_driver = cleaning_cell.nodes.sim_driver:main',
     'perception = cleaning_cell.nodes.perception:main',
+    'trajectory_generator = cleaning_cell.nodes.trajectory_generator:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',

@@ -242,4 +242,9 @@ def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
                               f'limits {robot.lower.round(3).tolist()}..'
                               f'{robot.upper.round(3).tolist()}')
         robot.home = np.asarray(home, float)
+    if section.has('velocity_limits_deg_s'):  # the robot's data sheet, not the URDF's
+        vel = np.deg2rad(section.get_vector('velocity_limits_deg_s', robot.nq))
+        if (vel <= 0).any():
+            raise ConfigError(f"{section.source}: field 'velocity_limits_deg_s': must be > 0")
+        robot.model.velocityLimit = vel
     return robot

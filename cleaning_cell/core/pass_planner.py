@@ -1,0 +1,559 @@
+"""The trajectory facade (§VI): a setup's pass -> contact segments, repositioning moves, joint
+paths for both arms, coverage, and a report (contact and repositioning time, unreachable patches).
+
+Execution order of a pass (``PassPlan.motions``): approach (joint move from the arm's start to
+above the first contact, down to the clearance), contact 1, transit 1->2 (from the clearance
+above contact 1's end, over the surface, to the clearance above contact 2's start), contact 2,
+..., retreat (up from the clearance, joint move home). A contact command starts and ends at the
+clearance: the driver approaches and retracts along the tool axis (ARCHITECTURE §3), which the
+plan counts as lead time in t_r. The holding arm's joint target for the setup is
+``PassPlan.holder``; moving it is the executor's job.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.core.coverage import CoverageReport, coverage_report
+from cleaning_cell.core.ik import IkResult
+from cleaning_cell.core.joint_path import (
+    PathIk,
+    TrackSettings,
+    adapt_axes,
+    holder_joint_target,
+    reachability_pair,
+    time_path,
+)
+from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.pass_sets import patches_for_pass
+from cleaning_cell.core.raster import RasterSettings, boustrophedon, raster_pass
+from cleaning_cell.core.robots import RobotModel
+from cleaning_cell.core.tool_path import (
+    ContactSegment,
+    SurfaceProjector,
+    approach_poses,
+    finish_segment,
+    join_chain,
+    retreat_poses,
+    split_ranges,
+    tool_frames,
+    transit_poses,
+)
+from cleaning_cell.core.transforms import invert, make_transform
+
+MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    """Everything the pass planner needs besides the part, the arms and the process."""
+
+    raster: RasterSettings
+    track: TrackSettings
+    refine_levels: int = 2
+    min_segment_length: float = 0.02
+    normal_window: int = 5
+    tilt_tolerance: float = np.radians(10.0)
+    tilt_margin: float = 0.8
+    clearance: float = 0.03
+    approach_height: float = 0.10
+    approach_speed: float = 0.05
+    transit_speed: float = 0.2
+    transit_spacing: float = 0.02
+    velocity_limits: tuple[float, ...] = tuple(np.radians([85, 85, 100, 75, 130, 135, 135]))
+    velocity_scale: float = 0.5
+    min_coverage: float = 0.99
+    touch_up_rounds: int = 2
+    max_dabs: int = 20
+
+    @property
+    def joint_speed(self) -> NDArray[np.float64]:
+        """(nq,) rad/s the planned motions may use: velocity_limits x velocity_scale."""
+        return np.asarray(self.velocity_limits, float) * self.velocity_scale
+
+
+def settings_from_config(traj: Config | None = None, cell: Config | None = None
+                         ) -> TrajectorySettings:
+    """TrajectorySettings from config/trajectory.yaml and the ``tool`` of config/cell.yaml.
+
+    Raises:
+        ConfigError: a field is missing or out of range (names file, field and value).
+    """
+    traj = traj if traj is not None else load_config('trajectory.yaml')
+    cell = cell if cell is not None else load_config('cell.yaml')
+    d = cell.get_float('tool.tip_diameter', lo=1e-3, hi=0.5)
+    tilt = np.radians(cell.get_float('tool.tilt_tolerance_deg', lo=0.0, hi=45.0))
+    overlap = traj.get_float('raster.overlap', lo=0.0, hi=0.9)
+    spacing = d * (1.0 - overlap)
+    raster = RasterSettings(
+        line_spacing=spacing,
+        footprint_radius=0.5 * d,
+        waypoint_spacing=traj.get_float('raster.waypoint_spacing', lo=1e-4, hi=0.2),
+        direction=traj.get_str('raster.direction', choices=('principal', 'fixed')),
+        fixed_direction=tuple(traj.get_vector('raster.fixed_direction', 3)),
+        per_island=traj.get_bool('raster.per_island'),
+        slope_percentile=traj.get_float('raster.slope_percentile', lo=0.0, hi=100.0),
+        min_spacing_factor=traj.get_float('raster.min_spacing_factor', lo=0.05, hi=1.0),
+        max_clean_gap=traj.get_float('raster.max_clean_gap', lo=0.0, hi=1.0),
+        link_max=spacing * traj.get_float('raster.link_max_factor', lo=1.0, hi=20.0))
+    if np.linalg.norm(raster.fixed_direction) < 1e-9:
+        raise ConfigError(f'{traj.source}: field \'raster.fixed_direction\': must be non-zero')
+    track = TrackSettings(
+        position_tol=traj.get_float('ik.position_tol', lo=1e-6, hi=0.01),
+        axis_tol=np.radians(traj.get_float('ik.axis_tol_deg', lo=0.01, hi=10.0)),
+        roll_weight=traj.get_float('ik.roll_weight', lo=0.0, hi=1.0),
+        max_joint_step=np.radians(traj.get_float('ik.max_joint_step_deg', lo=0.1, hi=90.0)),
+        jump_ratio=traj.get_float('ik.jump_ratio', lo=0.0, hi=20.0),
+        max_iterations=traj.get_int('ik.max_iterations', lo=1, hi=1000),
+        restarts=traj.get_int('ik.restarts', lo=0, hi=100),
+        seed=traj.get_int('ik.seed'))
+    vel = np.degrees(arm_velocity_limits(cell, 'cleaner'))
+    return TrajectorySettings(
+        raster=raster, track=track,
+        refine_levels=traj.get_int('raster.refine_levels', lo=0, hi=4),
+        min_segment_length=traj.get_float('segments.min_length', lo=0.0, hi=1.0),
+        normal_window=traj.get_int('segments.normal_window', lo=1, hi=101),
+        tilt_tolerance=float(tilt),
+        tilt_margin=traj.get_float('segments.tilt_margin', lo=0.0, hi=1.0),
+        clearance=traj.get_float('motion.clearance', lo=1e-3, hi=0.5),
+        approach_height=traj.get_float('motion.approach_height', lo=1e-3, hi=1.0),
+        approach_speed=traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0),
+        transit_speed=traj.get_float('motion.transit_speed', lo=1e-3, hi=2.0),
+        transit_spacing=traj.get_float('motion.transit_spacing', lo=1e-3, hi=0.5),
+        velocity_limits=tuple(np.radians(vel)),
+        velocity_scale=traj.get_float('motion.velocity_scale', lo=0.01, hi=1.0),
+        min_coverage=traj.get_float('coverage.min_coverage', lo=0.0, hi=1.0),
+        touch_up_rounds=traj.get_int('coverage.touch_up_rounds', lo=0, hi=2),
+        max_dabs=traj.get_int('coverage.max_dabs', lo=0, hi=1000))
+
+
+def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
+    """(7,) rad/s joint speed limits of an arm: cell.yaml ``robots.<arm>.velocity_limits_deg_s``.
+
+    Raises:
+        ConfigError: missing, not 7 numbers, or not all > 0 (names file, field, value).
+    """
+    field_name = f'robots.{arm}.velocity_limits_deg_s'
+    vel = cell.get_vector(field_name, 7)
+    if min(vel) <= 0:
+        raise ConfigError(f'{cell.source}: field {field_name!r}: must be > 0, got {vel}')
+    return np.radians(vel)
+
+
+def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
+    """(4, 4) T_flange_part: the part frame in the holder's flange frame (cell.yaml ``grasp``)."""
+    cell = cell if cell is not None else load_config('cell.yaml')
+    return make_transform(cell.get_vector('grasp.xyz', 3), cell.get_vector('grasp.rpy', 3))
+
+
+@dataclass
+class Motion:
+    """One command of a pass for the cleaning arm.
+
+    Attributes:
+        kind: 'approach' | 'contact' | 'transit' | 'retreat'.
+        q: (K, nq) joint path, rad; q[0] is where the arm starts this motion.
+        times: (K,) s from the motion's start (times[0] = 0).
+        T_world_tool: (K, 4, 4) TCP poses in world (a joint-only leg repeats no pose: the
+            first pose of a motion that starts with a free joint move is that of q[0]).
+        segment: the contact segment (part frame) for 'contact', else None.
+    """
+
+    kind: str
+    q: NDArray[np.float64]
+    times: NDArray[np.float64]
+    T_world_tool: NDArray[np.float64]
+    segment: ContactSegment | None = None
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1]) if len(self.times) else 0.0
+
+    @property
+    def length(self) -> float:
+        """TCP path length, m."""
+        p = self.T_world_tool[:, :3, 3]
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+@dataclass
+class PassPlan:
+    """Pass ``pass_number`` (1-based) of setup ``setup_index``: motions and report."""
+
+    setup_index: int
+    pass_number: int
+    T_world_part: NDArray[np.float64]
+    target_ids: NDArray[np.int64]
+    motions: list[Motion]
+    coverage: CoverageReport
+    unreachable_ids: NDArray[np.int64]
+    holder: IkResult | None = None
+    dropped_waypoints: int = 0
+    planning_time: float = 0.0
+    notes: list[str] = field(default_factory=list)
+    min_coverage: float = 0.99
+    lead_time: float = 0.0           # s, lead-in + lead-out of one contact segment
+
+    @property
+    def contacts(self) -> list[Motion]:
+        return [m for m in self.motions if m.kind == 'contact']
+
+    @property
+    def n_segments(self) -> int:
+        """Number of contact segments."""
+        return len(self.contacts)
+
+    @property
+    def n_repositions(self) -> int:
+        """Number of transit moves between contact segments."""
+        return sum(m.kind == 'transit' for m in self.motions)
+
+    @property
+    def contact_time(self) -> float:
+        """t_c, s in contact."""
+        return sum(m.duration for m in self.contacts)
+
+    @property
+    def reposition_time(self) -> float:
+        """t_r, s out of contact (§III): approach, transits, retreat and the lead-in/out of each
+        contact (straight along the tool axis over the clearance)."""
+        return (sum(m.duration for m in self.motions if m.kind != 'contact')
+                + self.lead_time * self.n_segments)
+
+    @property
+    def execution_time(self) -> float:
+        """t_e = t_c + t_r, s."""
+        return self.contact_time + self.reposition_time
+
+    @property
+    def ok(self) -> bool:
+        """Coverage reached ``min_coverage`` and nothing is unreachable."""
+        return (self.unreachable_ids.size == 0 and bool(self.contacts)
+                and self.coverage.coverage >= self.min_coverage)
+
+
+class PassPlanner:
+    """Plans passes of setups on one part for the cleaning arm (and the holder's target).
+
+    Args:
+        mesh: the prepared part mesh (part frame).
+        cleaner: the cleaning arm with its tool (TCP), base pose in world.
+        settings: TrajectorySettings (default from config/).
+        process: ProcessParameters (default config/process.yaml): the contact speed v.
+        holder: the holding arm (TCP = flange), for the setup's joint target (optional).
+        T_flange_part: the grasp, (4, 4) (default from cell.yaml).
+    """
+
+    def __init__(self, mesh: PartMesh, cleaner: RobotModel,
+                 settings: TrajectorySettings | None = None,
+                 process: ProcessParameters | None = None, holder: RobotModel | None = None,
+                 T_flange_part: ArrayLike | None = None):
+        self.mesh = mesh
+        self.cleaner = cleaner
+        self.settings = settings if settings is not None else settings_from_config()
+        self.process = process if process is not None else process_from_config(
+            load_config('process.yaml'))
+        self.holder = holder
+        self.T_flange_part = (np.asarray(T_flange_part, float) if T_flange_part is not None
+                              else grasp_from_config())
+        self.projector = SurfaceProjector(mesh)
+        self.ik = PathIk(cleaner, self.settings.track)
+        self._centroid_tree = cKDTree(mesh.face_centroids)
+        self._T_base_world = invert(cleaner.T_world_base)
+        #: tilt allowed from the face normal when the smoothed normal is out of reach
+        self.cone = max(0.0, self.settings.tilt_tolerance - 2.0 * self.settings.track.axis_tol)
+        self._reach = reachability_pair(cleaner, self.cone)
+
+    # ------------------------------------------------------------------ public
+    def holder_target(self, T_world_part: ArrayLike, q_seed: ArrayLike | None = None
+                      ) -> IkResult | None:
+        """The holding arm's joint target presenting the part at T_world_part (None: no holder)."""
+        if self.holder is None:
+            return None
+        return holder_joint_target(self.holder, T_world_part, self.T_flange_part, q_seed)
+
+    def plan_setup(self, T_world_part: ArrayLike, patch_ids: ArrayLike, passes: ArrayLike,
+                   setup_index: int = 0, q_start: ArrayLike | None = None) -> list[PassPlan]:
+        """All passes 1..N_m of a setup (pass k over the patches needing >= k passes)."""
+        n = np.asarray(passes)
+        holder = self.holder_target(T_world_part)
+        plans = []
+        for k in range(1, int(n.max()) + 1 if n.size else 1):
+            ids = patches_for_pass(patch_ids, passes, k)
+            plans.append(self.plan_pass(T_world_part, ids, k, setup_index, q_start, holder))
+        return plans
+
+    def plan_pass(self, T_world_part: ArrayLike, target_ids: ArrayLike, pass_number: int = 1,
+                  setup_index: int = 0, q_start: ArrayLike | None = None,
+                  holder: IkResult | None | bool = True) -> PassPlan:
+        """Plan one pass over ``target_ids`` with the part at ``T_world_part`` (4, 4).
+
+        Args:
+            q_start: (nq,) the cleaning arm's configuration before the pass (default home).
+            holder: an IkResult to reuse, True to solve the holder target, None/False to skip.
+        """
+        t0 = time.perf_counter()
+        s = self.settings
+        T_wp = np.asarray(T_world_part, float).reshape(4, 4)
+        ids = np.unique(np.asarray(target_ids, dtype=np.int64).reshape(-1))
+        q0 = self.cleaner.home.copy() if q_start is None else np.asarray(q_start, float)
+        holder_res = self.holder_target(T_wp) if holder is True else (holder or None)
+        notes: list[str] = []
+        # 1-2. raster, contact segments, IK along them (split where the arm cannot follow)
+        contacts, failed = self._contact_motions(ids, T_wp, q0, s.raster)
+        for direction in ('cross', s.raster.direction)[:s.touch_up_rounds]:
+            # 2b. target patches left uncovered (branch flips, reach): raster them again,
+            # first across the raster, then along it
+            if not contacts:
+                break
+            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
+                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
+            if cov.uncovered_ids.size == 0:
+                break
+            more, failed2 = self._contact_motions(
+                cov.uncovered_ids, T_wp, contacts[-1].q[-1],
+                replace(s.raster, direction=direction))
+            if more:
+                contacts += more
+                notes.append(f'touch-up ({direction}): {len(more)} segment(s) over '
+                             f'{cov.uncovered_ids.size} uncovered patches')
+            failed += failed2
+        if contacts and s.max_dabs > 0:
+            # 2c. single patches still uncovered: a short stroke across each (a dab)
+            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
+                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
+            if cov.uncovered_ids.size:
+                more, failed2 = self._dab_motions(cov.uncovered_ids, T_wp, contacts[-1].q[-1])
+                if more:
+                    contacts += more
+                    notes.append(f'touch-up: {len(more)} dab(s) over '
+                                 f'{cov.uncovered_ids.size} uncovered patches')
+                failed += failed2
+        # 3. repositioning: approach, transits, retreat
+        motions: list[Motion] = []
+        if contacts:
+            motions.append(self._approach(q0, contacts[0], T_wp))
+            for a, b in zip(contacts[:-1], contacts[1:], strict=True):
+                motions.append(a)
+                motions.append(self._transit(a, b, T_wp))
+            motions.append(contacts[-1])
+            motions.append(self._retreat(contacts[-1], T_wp))
+        else:
+            notes.append('no contact segment: nothing of the pass is reachable')
+        # 4. coverage of the contact segments, unreachable patches
+        cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
+                              s.raster.footprint_radius, centroid_tree=self._centroid_tree)
+        unreachable = self._unreachable(cov.uncovered_ids, failed, bool(contacts))
+        if cov.coverage < s.min_coverage:
+            notes.append(f'coverage {cov.coverage:.4f} below {s.min_coverage}')
+        plan = PassPlan(setup_index, int(pass_number), T_wp, ids, motions, cov, unreachable,
+                        holder_res, int(sum(len(f) for f in failed)),
+                        time.perf_counter() - t0, notes, s.min_coverage,
+                        2.0 * s.clearance / s.approach_speed)
+        return plan
+
+    # ------------------------------------------------------------------ helpers
+    def _contact_motions(self, ids: NDArray, T_wp: NDArray, q0: NDArray,
+                         raster: RasterSettings) -> tuple[list[Motion], list[NDArray]]:
+        """Raster ``ids``, join the snakes into segments, solve the IK along them and split them
+        where the arm cannot follow; the timed contact motions in order and the part-frame
+        points of the waypoints not executed."""
+        rasters = raster_pass(self.mesh, ids, raster, self.settings.refine_levels)
+        tcp_part = (invert(T_wp) @ self.cleaner.fk_world(q0))[:3, 3]
+        chains = boustrophedon(rasters, raster.link_max, tcp_part)
+        island_centroids = {r.island: self.mesh.face_centroids[r.face_ids] for r in rasters}
+        segments: list[ContactSegment] = []
+        for chain in chains:
+            segments += join_chain(chain, self.projector, island_centroids[chain[0].island],
+                                   raster.footprint_radius, raster.waypoint_spacing,
+                                   raster.max_clean_gap, raster.link_max)
+        return self._solve_segments(segments, T_wp, q0)
+
+    def _dab_motions(self, ids: NDArray, T_wp: NDArray, q0: NDArray
+                     ) -> tuple[list[Motion], list[NDArray]]:
+        """Short strokes over single uncovered patches (min_segment_length + one waypoint step,
+        along one of the face's edges: the first that the arm can follow), one per
+        footprint-sized cluster, at most ``max_dabs``; the tool axis of a dab is its patch's own
+        normal (the setup planner's criterion)."""
+        s = self.settings
+        c = self.mesh.face_centroids
+        half = 0.5 * (s.min_segment_length + s.raster.waypoint_spacing)
+        n = max(2, int(np.ceil(2 * half / s.raster.waypoint_spacing - 1e-9)) + 1)
+        todo, n_dabs = list(ids), 0
+        contacts: list[Motion] = []
+        failed: list[NDArray] = []
+        while todo and n_dabs < s.max_dabs:
+            f = todo[0]
+            todo = [g for g in todo if np.linalg.norm(c[g] - c[f]) > s.raster.footprint_radius]
+            n_dabs += 1
+            v = self.mesh.vertices[self.mesh.faces[f]]
+            normal = np.tile(self.mesh.face_normals[f], (n, 1))
+            for k in range(3):
+                d = (v[(k + 1) % 3] - v[k]) / np.linalg.norm(v[(k + 1) % 3] - v[k])
+                p, _, fid = self.projector.project(c[f] + np.linspace(-half, half, n)[:, None]
+                                                   * d)
+                seg = ContactSegment(p, normal, fid, np.zeros(n, bool), d, -1, reference=normal)
+                seg.frames = tool_frames(p, normal, d)
+                done, miss = self._solve_segments([seg], T_wp,
+                                                  contacts[-1].q[-1] if contacts else q0)
+                if done:
+                    contacts += done
+                    break
+            else:
+                failed += miss
+        return contacts, failed
+
+    def _solve_segments(self, segments: list[ContactSegment], T_wp: NDArray, q0: NDArray
+                        ) -> tuple[list[Motion], list[NDArray]]:
+        """Tool frames, IK along each segment from q0 on, split where the arm cannot follow."""
+        s = self.settings
+        segments = [seg if len(seg.frames) else finish_segment(
+            seg, self.mesh, s.normal_window, s.tilt_margin * s.tilt_tolerance,
+            s.raster.footprint_radius, self._centroid_tree) for seg in segments if len(seg) >= 2]
+        contacts: list[Motion] = []
+        failed: list[NDArray] = []
+        q_prev = q0
+        T_to_base = self._T_base_world @ T_wp
+        for seg in segments:
+            skip = self._adapt_axes(seg, T_to_base)
+            T_b = T_to_base @ seg.frames
+            track = self.ik.track(T_b, q_prev, skip=skip)
+            if seg.is_dab and (track.new_branch[1:].any() or not track.ok.all()):
+                track = self.ik.track_best(T_b, skip=skip, first=track)
+            ranges, dropped = split_ranges(track.ok, track.new_branch, seg.arc_length,
+                                           s.min_segment_length)
+            if dropped.size:
+                failed.append(seg.points[dropped])
+            for i, j in ranges:
+                piece = seg.sub(i, j)
+                q = track.q[i:j]
+                T_w = T_wp @ piece.frames
+                times = time_path(q, T_w[:, :3, 3], self.process.speed, s.joint_speed)
+                contacts.append(Motion('contact', q, times, T_w, piece))
+                q_prev = q[-1]
+        return contacts, failed
+
+    def _adapt_axes(self, seg: ContactSegment, T_base_part: NDArray) -> NDArray[np.bool_] | None:
+        """Tilt the segment's tool axes (inside the cone) where the fast reachability says the
+        commanded axis is out of reach; returns the waypoints no axis reaches (None: no fast
+        model). A tilted axis is searched within ``cone`` of the footprint normal, then of the
+        face normal under the waypoint, and kept only if it is also within the tilt tolerance
+        (less the IK's axis tolerance) of the other one - unless the two normals differ by more
+        than the tolerance themselves (a crease under the tool: the footprint normal governs)."""
+        if self._reach is None:
+            return None
+        R = T_base_part[:3, :3]
+        T_b = T_base_part @ seg.frames
+        P, A = T_b[:, :3, 3], T_b[:, :3, 2]
+        ref = -(seg.reference @ R.T)
+        face = ref if seg.is_dab else -(self.mesh.face_normals[seg.face_ids] @ R.T)
+        s = self.settings
+        cos_other = np.cos(s.tilt_tolerance - s.track.axis_tol) - 1e-12
+        crease = np.einsum('nd,nd->n', ref, face) < np.cos(s.tilt_tolerance)
+        axes, reachable = A.copy(), self._reach[0].check(P, A)
+        for i, around in enumerate((ref, face)):
+            bad = np.flatnonzero(~reachable)
+            if bad.size == 0:
+                break
+            ax, ok = adapt_axes(*self._reach, P[bad], A[bad], around[bad], self.cone,
+                                self.settings.normal_window if i == 0 else 1)
+            to_ref = np.einsum('nd,nd->n', ax, ref[bad]) >= cos_other
+            to_face = np.einsum('nd,nd->n', ax, face[bad]) >= cos_other
+            ok &= to_ref & (to_face | crease[bad])
+            axes[bad[ok]] = ax[ok]
+            reachable[bad[ok]] = True
+        changed = np.einsum('nd,nd->n', axes, A) < 1.0 - 1e-12
+        if changed.any():
+            seg.normals = -(axes @ R)             # back to the part frame, outward
+            seg.frames = tool_frames(seg.points, seg.normals, seg.sweep, seg.link)
+        return ~reachable
+
+    def _unreachable(self, uncovered: NDArray, failed: list[NDArray], any_contact: bool
+                     ) -> NDArray[np.int64]:
+        """Uncovered target patches near waypoints the arm could not follow."""
+        if uncovered.size == 0:
+            return uncovered
+        if not any_contact:
+            return uncovered
+        if not failed:
+            return np.zeros(0, np.int64)
+        d, _ = cKDTree(np.vstack(failed)).query(
+            self.mesh.face_centroids[uncovered],
+            distance_upper_bound=self.settings.raster.footprint_radius
+            + self.settings.raster.waypoint_spacing)
+        return uncovered[np.isfinite(d)]
+
+    def _track_poses(self, T_part: NDArray, T_wp: NDArray, q_from: NDArray, keep_from: int
+                     ) -> tuple[NDArray, NDArray]:
+        """IK along part-frame poses from q_from (at T_part[0]); returns (q (K, nq), T_world
+        (K, 4, 4)) of poses ``keep_from`` on, the ones the arm cannot reach dropped (the lead
+        poses before ``keep_from`` are tracked for continuity only)."""
+        T_w = T_wp @ T_part
+        T_b = self._T_base_world @ T_w
+        skip = ~self.ik.reachable(T_b)
+        skip[0] = False
+        track = self.ik.track(T_b, q_from, continue_from_start=True, skip=skip,
+                              random_restarts=False)
+        keep = track.ok.copy()
+        keep[:keep_from] = False
+        if not keep.any():       # the lifted poses are out of reach: start at the contact
+            keep[0] = True
+            track.q[0] = q_from
+        return track.q[keep], T_w[keep]
+
+    @property
+    def _n_lead(self) -> int:
+        """Poses on the leg between a contact pose and the pose ``clearance`` above it."""
+        s = self.settings
+        return max(1, int(np.ceil(s.clearance / s.transit_spacing - 1e-9)))
+
+    def _timed(self, kind: str, q: NDArray, T_w: NDArray, speeds: NDArray) -> Motion:
+        times = time_path(q, T_w[:, :3, 3], speeds, self.settings.joint_speed)
+        return Motion(kind, q, times, T_w)
+
+    def _approach(self, q0: NDArray, first: Motion, T_wp: NDArray) -> Motion:
+        """Joint move from q0 to ``approach_height`` above the first contact, then down its
+        axis to ``clearance`` above it (the driver's contact command does the last leg)."""
+        s = self.settings
+        poses = approach_poses(first.segment.frames[0], s.clearance, s.approach_height,
+                               s.transit_spacing)[::-1]               # from the contact up
+        q_up, T_up = self._track_poses(poses, T_wp, first.q[0], self._n_lead)
+        q = np.vstack([q0[None], q_up[::-1]])
+        T_w = np.concatenate([self.cleaner.fk_world(q0)[None], T_up[::-1]])
+        speeds = np.full(len(q) - 1, s.approach_speed)
+        speeds[0] = np.inf                                            # joint-space leg
+        return self._timed('approach', q, T_w, speeds)
+
+    def _retreat(self, last: Motion, T_wp: NDArray) -> Motion:
+        """From ``clearance`` above the last contact (where the driver's contact command ends)
+        up its axis to ``approach_height``, then a joint move home."""
+        s = self.settings
+        poses = retreat_poses(last.segment.frames[-1], s.clearance, s.approach_height,
+                              s.transit_spacing)
+        q_up, T_up = self._track_poses(poses, T_wp, last.q[-1], self._n_lead)
+        home = self.cleaner.home
+        q = np.vstack([q_up, home[None]])
+        T_w = np.concatenate([T_up, self.cleaner.fk_world(home)[None]])
+        speeds = np.full(len(q) - 1, s.approach_speed)
+        speeds[-1] = np.inf
+        return self._timed('retreat', q, T_w, speeds)
+
+    def _transit(self, a: Motion, b: Motion, T_wp: NDArray) -> Motion:
+        """From ``clearance`` above a's end to ``clearance`` above b's start, over the surface
+        (the driver's contact commands retract and approach along the tool axis)."""
+        s = self.settings
+        poses = transit_poses(a.segment.frames[-1], b.segment.frames[0], s.clearance,
+                              self.projector, s.transit_spacing)
+        mid = (len(poses) - 1) // 2          # poses n .. K-1-n are off the surface
+        n = self._n_lead
+        q_fw, T_fw = self._track_poses(poses[:mid + 1], T_wp, a.q[-1], n)
+        q_bw, T_bw = self._track_poses(poses[mid + 1:][::-1], T_wp, b.q[0], n)
+        q = np.vstack([q_fw, q_bw[::-1]])
+        T_w = np.concatenate([T_fw, T_bw[::-1]])
+        return self._timed('transit', q, T_w, np.full(len(q) - 1, s.transit_speed))

@@ -1,0 +1,138 @@
+"""Footprint coverage and overlap on the mesh; every pass of every test part covers >= 99%."""
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from cleaning_cell.core.coverage import coverage_report, densify, footprint_visits
+from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.pass_planner import PassPlanner
+from cleaning_cell.core.pass_sets import pass_patch_sets
+from cleaning_cell.core.reachability import make_reachability, reachable_patches
+from cleaning_cell.core.robots import load_robot
+from cleaning_cell.core.stain import stain_for
+from cleaning_cell.core.surfaces import make_surface
+from cleaning_cell.core.transforms import invert, make_transform
+
+R = 0.02
+
+
+def grid(nx=30, ny=20, cell=0.01):
+    """Flat grid in z = 0 centred at the origin, cleaned side +z."""
+    xs = (np.arange(nx + 1) - nx / 2) * cell
+    ys = (np.arange(ny + 1) - ny / 2) * cell
+    X, Y = np.meshgrid(xs, ys, indexing='ij')
+    V = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
+    idx = np.arange(V.shape[0]).reshape(nx + 1, ny + 1)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return PartMesh(V, F, 'grid')
+
+
+def segment_distance(p, a, b):
+    t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+
+
+def test_densify_keeps_ends_and_bounds_the_step():
+    p = np.array([[0, 0, 0], [0.1, 0, 0], [0.1, 0.05, 0]], float)
+    d = densify(p, 0.004)
+    assert_array_equal(d[0], p[0]) and assert_array_equal(d[-1], p[-1])
+    assert np.linalg.norm(np.diff(d, axis=0), axis=1).max() <= 0.004 + 1e-15
+    assert len(d) == 25 + 13 + 1
+
+
+def test_a_straight_path_visits_exactly_the_faces_within_the_footprint():
+    m = grid()
+    a, b = np.array([-0.1, 0.0, 0.0]), np.array([0.1, 0.0, 0.0])
+    visits = footprint_visits(m, [np.stack([a, b])], R)
+    dist = segment_distance(m.face_centroids, a, b)
+    clear = np.abs(dist - R) > 2e-4                          # away from the sampling band
+    assert_array_equal(visits[clear], (dist[clear] <= R).astype(np.int32))
+
+
+def test_neighbouring_lines_overlap_and_a_return_counts_twice():
+    m = grid()
+    y = m.face_centroids[:, 1]
+    lines = [np.array([[-0.1, dy, 0.0], [0.1, dy, 0.0]]) for dy in (-0.015, 0.015)]
+    target = np.flatnonzero(np.abs(m.face_centroids[:, 0]) < 0.08)
+    rep = coverage_report(m, target, lines, R)
+    both = (np.abs(y - 0.015) <= R) & (np.abs(y + 0.015) <= R)
+    assert np.all(rep.visits[target[both[target]]] == 2)
+    assert rep.overlap_area == pytest.approx(m.face_areas[target[both[target]]].sum())
+    # out and back along one line: the faces away from the turn are visited twice
+    there_back = np.array([[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], [0.1, 0.001, 0.0],
+                           [-0.1, 0.001, 0.0]])
+    v = footprint_visits(m, [there_back], R)
+    far = (np.abs(m.face_centroids[:, 0] + 0.05) < 0.005) & (np.abs(y) < 0.01)
+    assert np.all(v[far] == 2)
+
+
+def test_coverage_report_areas_and_uncovered_ids():
+    m = grid()
+    c = m.face_centroids
+    target = np.flatnonzero((np.abs(c[:, 0]) < 0.12) & (np.abs(c[:, 1]) < 0.05))
+    a, b = np.array([-0.1, 0.0, 0.0]), np.array([0.1, 0.0, 0.0])
+    rep = coverage_report(m, target, [np.stack([a, b])], R)
+    dist = segment_distance(c, a, b)
+    hit = dist <= R
+    assert rep.target_area == pytest.approx(m.face_areas[target].sum())
+    assert rep.covered_area == pytest.approx(m.face_areas[target[hit[target]]].sum())
+    assert rep.coverage == pytest.approx(rep.covered_area / rep.target_area)
+    assert_array_equal(rep.uncovered_ids, np.sort(target[~hit[target]]))
+    off = np.setdiff1d(np.flatnonzero(hit), target)
+    assert rep.off_target_area == pytest.approx(m.face_areas[off].sum())
+    empty = coverage_report(m, [], [np.stack([a, b])], R)
+    assert empty.coverage == 1.0 and empty.overlap == 0.0
+    with pytest.raises(ValueError, match='footprint radius must be > 0'):
+        footprint_visits(m, [np.stack([a, b])], 0.0)
+
+
+# --------------------------------------------------------------------------- all test parts
+
+#: A part pose (world) per test part putting much of its stain within the cleaner's reach;
+#: the setup's patches are the stained patches the fast reachability reaches there (as the
+#: setup planner assigns them). The synthetic surfaces are the paper's (up to 1.6 m): these
+#: poses ignore the table, which the trajectory core does not model.
+PLACEMENTS = {
+    'sine': (0.07, 0.13, -0.15),
+    'schwefel': (-0.01, -0.13, -0.01),
+    'concave_bowl': (0.09, 0.12, 0.1),
+    'hyperboloid': (0.24, -0.04, -0.32),
+    'demo_bowl': (0.0, -0.05, 0.25),
+}
+
+
+@pytest.fixture(scope='module')
+def cleaner():
+    return load_robot('cleaner')
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', list(PLACEMENTS))
+def test_every_pass_covers_99_percent_of_its_target(name, cleaner):
+    mesh = make_surface(name)
+    stain = stain_for(name, mesh)
+    T = make_transform(PLACEMENTS[name])
+    reach = make_reachability(cleaner, 'fast', 10.0)
+    stained = np.flatnonzero(stain > 0)
+    ok = reachable_patches(reach, invert(cleaner.T_world_base) @ T, mesh.vertices, mesh.faces,
+                           mesh.face_normals, stained)
+    ids = stained[ok]
+    assert ids.size > 100
+    planner = PassPlanner(mesh, cleaner)
+    sets = pass_patch_sets(ids, stain[ids])
+    assert len(sets) == 3
+    for k, target in enumerate(sets, start=1):
+        plan = planner.plan_pass(T, target, k, holder=None)
+        cov = plan.coverage
+        assert cov.coverage >= 0.99, (name, k, cov.coverage, plan.notes)
+        assert plan.n_segments >= 1
+        # what is not covered is reported, by patch id, as unreachable or uncovered
+        assert set(plan.unreachable_ids) <= set(cov.uncovered_ids) <= set(target)
+        assert cov.covered_area + m_area(mesh, cov.uncovered_ids) == pytest.approx(
+            cov.target_area)
+
+
+def m_area(mesh, ids):
+    return float(mesh.face_areas[np.asarray(ids, int)].sum())
