@@ -40,6 +40,7 @@ segmentation:
   min_brightness: 40.0         # brightest part pixel RGB norm under this: refuse (black image)
   max_pixels: 60000
   shading_correction: true     # divide out the lighting (normals from the mesh) first
+  keep_palette: true           # later views use the first view's levels (not a fresh k-means)
 
 visibility:
   k_sigma: 3.0                 # depth agreement within k sigma(z) (sigma from cell.yaml)

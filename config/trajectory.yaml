@@ -30,8 +30,8 @@ ik:
   seed: 0
 
 motion:
-  clearance: 0.03             # m retreat along the normal between contact segments
-  approach_height: 0.10       # m above the first / last contact pose of a pass
+  clearance: 0.03             # m retreat between contact segments (= sim.yaml contact.approach_distance)
+  approach_height: 0.25       # m above the first / last contact pose of a pass (clears the demo bowl rim)
   approach_speed: 0.05        # m/s straight in and out along the tool axis
   transit_speed: 0.20         # m/s TCP speed of free moves between segments
   transit_spacing: 0.02       # m between the poses of a repositioning move

@@ -70,12 +70,17 @@ class StainObserver:
         robots: arms whose links are cut out of the cloud ({'holder': ..., 'cleaner': ...}).
         T_flange_part: the grasp (4, 4), for a prior from the holder's flange pose.
         arm_radius: m, capsule radius around the arm links.
+        keep_palette: the first observation's k-means levels (colour per pass count) classify
+            the later ones (perception.yaml ``segmentation.keep_palette``); False re-runs k-means
+            on every frame as §VII does, which merges partly cleaned paint into the clean
+            colour once most of the stain is gone.
     """
 
     def __init__(self, mesh: PartMesh, camera: CameraModel, loc_params: LocalisationParams,
                  seg_params: SegmentationParams, vis_params: VisibilityParams,
                  robots: dict[str, RobotModel] | None = None,
-                 T_flange_part: ArrayLike | None = None, arm_radius: float = 0.085):
+                 T_flange_part: ArrayLike | None = None, arm_radius: float = 0.085,
+                 keep_palette: bool = True):
         self.mesh = mesh
         self.camera = camera
         self.loc_params = loc_params
@@ -85,6 +90,8 @@ class StainObserver:
         self.T_flange_part = (np.eye(4) if T_flange_part is None
                               else np.asarray(T_flange_part, float))
         self.arm_radius = arm_radius
+        self.keep_palette = keep_palette
+        self.palette = None               # Segmentation of the first view (levels), or None
         self.model = part_model(mesh, loc_params)
         self.passes: NDArray[np.int64] | None = None
         self.observed = np.zeros(mesh.n_faces, bool)
@@ -98,7 +105,8 @@ class StainObserver:
                        perception, cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0)),
                    {arm: load_robot(arm, cell) for arm in ('holder', 'cleaner')},
                    make_transform(cell.get_vector('grasp.xyz', 3),
-                                  cell.get_vector('grasp.rpy', 3)))
+                                  cell.get_vector('grasp.rpy', 3)),
+                   keep_palette=perception.get_bool('segmentation.keep_palette', True))
 
     def prior_from_flange(self, T_world_flange: ArrayLike) -> NDArray[np.float64]:
         """Prior part pose from the holder's flange pose (4, 4) and the grasp."""
@@ -137,7 +145,10 @@ class StainObserver:
         seg = (self.seg_params if n_clusters is None
                else replace(self.seg_params, n_clusters=int(n_clusters)))
         frame = stain_from_frame(self.model.projector, loc.T_camera_part, cam, rgb,
-                                 cloud[..., 2], self.passes, seg, self.vis_params)
+                                 cloud[..., 2], self.passes, seg, self.vis_params,
+                                 palette=self.palette)
+        if self.keep_palette and self.palette is None and len(frame.segmentation.centres) > 1:
+            self.palette = frame.segmentation
         t['segment'] = time.perf_counter() - t0
         t0 = time.perf_counter()
         view, est = frame.view, frame.estimate

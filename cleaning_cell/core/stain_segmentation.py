@@ -122,11 +122,17 @@ def remove_shading(colours: ArrayLike, normals: ArrayLike, f_scale: float = 0.04
 
 def segment_stain(rgb: ArrayLike, mask: ArrayLike,
                   params: SegmentationParams = SegmentationParams(),
-                  normals: ArrayLike | None = None) -> Segmentation:
+                  normals: ArrayLike | None = None,
+                  palette: Segmentation | None = None) -> Segmentation:
     """k-means (OpenCV, seeded) of the RGB values of the ``mask`` pixels ((H, W, 3) uint8 and
     (H, W) bool) into N_c clusters, near-duplicate clusters merged, passes by distance from
     black. With per-pixel surface normals (H, W, 3) (camera frame) and
     ``params.shading_correction``, the lighting is divided out first (:func:`remove_shading`).
+
+    With a ``palette`` (the Segmentation of an earlier view of the same stain), no k-means is
+    run: each pixel takes the passes of the nearest palette centre (in the clustering space).
+    After a cleaning pass the stain is a continuum of partly removed paint, which a fresh,
+    relative k-means would merge into the clean colour; the first view's levels do not move.
 
     Raises:
         SegmentationError: no pixels in the mask, or the part is (nearly) all black.
@@ -149,6 +155,14 @@ def segment_stain(rgb: ArrayLike, mask: ArrayLike,
             raise SegmentationError(f'normals {nrm.shape} do not match the mask {m.shape}')
         X = remove_shading(X, nrm[m]).astype(np.float32)
     F = np.log1p(X) if params.colour_space == 'log_rgb' else X
+    if palette is not None:
+        P = np.asarray(palette.centres, float)
+        PF = np.log1p(P) if params.colour_space == 'log_rgb' else P
+        lab = _nearest(F, PF)
+        labels = np.full(m.shape, -1, np.int16)
+        labels[m] = np.asarray(palette.passes)[lab]
+        return Segmentation(labels, P, np.asarray(palette.passes, np.int64),
+                            np.bincount(lab, minlength=len(P)))
     if len(X) > params.max_pixels:                      # k-means on a fixed subsample
         rng = np.random.default_rng(params.seed)
         pick = rng.choice(len(X), params.max_pixels, replace=False)

@@ -232,13 +232,15 @@ def stain_from_frame(projector: MeshProjector, T_camera_part: ArrayLike, camera:
                      rgb: ArrayLike, observed_depth: ArrayLike, previous: ArrayLike | None = None,
                      seg_params: SegmentationParams | None = None,
                      vis_params: VisibilityParams | None = None,
-                     extra_views: tuple[TriangleObservation, ...] = ()) -> FrameStain:
+                     extra_views: tuple[TriangleObservation, ...] = (),
+                     palette: Segmentation | None = None) -> FrameStain:
     """Segment one RGB-D frame of the localised part and update the per-triangle passes.
 
     The part's pixels are those of the mesh projected at T_camera_part that pass the
     visibility test; k-means labels them; each visible triangle takes its majority label;
     ``extra_views`` (other views of the same stain) are fused in; triangles seen in none keep
-    ``previous`` (F,).
+    ``previous`` (F,). ``palette``: classify by an earlier view's levels instead of k-means
+    (see :func:`segment_stain`).
 
     Raises:
         SegmentationError: no visible part pixels, or an all-black image.
@@ -246,7 +248,7 @@ def stain_from_frame(projector: MeshProjector, T_camera_part: ArrayLike, camera:
     seg_params = seg_params if seg_params is not None else SegmentationParams()
     vis_params = vis_params if vis_params is not None else VisibilityParams()
     view = view_part(projector, T_camera_part, camera, observed_depth, vis_params)
-    seg = segment_stain(rgb, view.visible, seg_params, normals=view.normals)
+    seg = segment_stain(rgb, view.visible, seg_params, normals=view.normals, palette=palette)
     uv, zc = centroid_pixels(projector.mesh, T_camera_part, camera)
     obs = observe_triangles(view, seg.labels, projector.mesh.n_faces, seg_params.n_clusters,
                             uv, zc, vis_params.min_tolerance)
