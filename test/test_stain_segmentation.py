@@ -118,3 +118,32 @@ def test_params_from_config():
     assert p.n_clusters == 3 and p.seed == SegmentationParams().seed
     with pytest.raises(ConfigError, match="p.yaml: field 'segmentation.n_clusters'"):
         SegmentationParams.from_config(Config({'segmentation': {'n_clusters': 1}}, 'p.yaml'))
+
+
+def test_palette_keeps_the_first_views_levels():
+    """After cleaning, paint is a continuum between the levels; a palette from the first view
+    classifies it by nearest level, where a fresh relative k-means merges it into clean."""
+    from cleaning_cell.core.stain_segmentation import SegmentationParams, segment_stain
+
+    clean = np.array([226.0, 220.0, 204.0])
+    f = np.array([0.60, 0.52, 0.46])
+    rng = np.random.default_rng(0)
+
+    def image(layers):
+        px = clean * f ** layers[:, None] + rng.normal(0, 1.5, (len(layers), 3))
+        return np.clip(px, 0, 255).astype(np.uint8).reshape(1, -1, 3)
+
+    params = SegmentationParams(shading_correction=False)
+    first = np.repeat([0.0, 1.0, 2.0, 3.0], [4000, 300, 200, 100]).astype(float)
+    seg0 = segment_stain(image(first), np.ones((1, first.size), bool), params)
+    assert sorted(seg0.passes.tolist()) == [0, 1, 2, 3]
+    # after a pass: 95 % clean, the rest spread over 0.2 .. 1.4 layers left
+    later = np.concatenate([np.zeros(4000), np.linspace(0.2, 1.4, 300)])
+    img = image(later)
+    mask = np.ones((1, later.size), bool)
+    kept = segment_stain(img, mask, params, palette=seg0).labels[0]
+    want = np.rint(later).astype(int)            # nearest level in log space = rounding
+    assert (kept == want).mean() > 0.97
+    assert abs(int((kept[4000:] > 0).sum()) - int((want[4000:] > 0).sum())) <= 3
+    fresh = segment_stain(img, mask, params).labels[0]
+    assert (fresh == want).mean() < (kept == want).mean()
