@@ -1,0 +1,69 @@
+"""Static checks of the package layout: the layers' import rules, package.xml, the README's
+interface documentation."""
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_MODULE = re.compile(r'^(rclpy|[a-z_]+_msgs|std_srvs|rcl_interfaces|builtin_interfaces)\b')
+
+
+def imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), str(path))
+    mods = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            mods.add(node.module)
+    return mods
+
+
+@pytest.mark.parametrize('layer', ['core', 'sim'])
+def test_core_and_sim_never_import_ros(layer):
+    offenders = {str(p.relative_to(ROOT)): sorted(m for m in imported_modules(p)
+                                                  if ROS_MODULE.match(m))
+                 for p in (ROOT / 'cleaning_cell' / layer).rglob('*.py')}
+    offenders = {k: v for k, v in offenders.items() if v}
+    assert not offenders, f'ROS imports in cleaning_cell/{layer}: {offenders}'
+
+
+def test_core_never_imports_nodes_or_sim():
+    bad = {}
+    for p in (ROOT / 'cleaning_cell' / 'core').rglob('*.py'):
+        mods = [m for m in imported_modules(p)
+                if m.startswith(('cleaning_cell.nodes', 'cleaning_cell.sim',
+                                 'cleaning_cell.conversions', 'cleaning_cell.qos'))]
+        if mods:
+            bad[p.name] = mods
+    assert not bad, f'core imports a higher layer: {bad}'
+
+
+def test_package_xml_is_format_3_with_the_runtime_dependencies():
+    from catkin_pkg.package import parse_package
+
+    pkg = parse_package(str(ROOT / 'package.xml'))
+    assert pkg.package_format == 3 and pkg.name == 'cleaning_cell'
+    deps = {d.name for d in pkg.exec_depends}
+    for need in ['rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'shape_msgs',
+                 'trajectory_msgs', 'nav_msgs', 'visualization_msgs', 'diagnostic_msgs',
+                 'std_srvs', 'rcl_interfaces', 'python3-numpy', 'python3-scipy']:
+        assert need in deps, need
+    assert pkg.get_build_type() == 'ament_python'
+
+
+def test_every_topic_and_service_of_a_node_is_in_the_readme():
+    pat = re.compile(r"create_(?:publisher|subscription|service|client)\(\s*[\w.]+\s*,\s*"
+                     r"f?['\"]([^'\"]+)['\"]")
+    readme = (ROOT / 'README.md').read_text()
+    missing = set()
+    for p in (ROOT / 'cleaning_cell' / 'nodes').glob('*.py'):
+        for name in pat.findall(p.read_text()):
+            # an f-string placeholder ({arm}, {driver}) stands for any documented name
+            parts = re.split(r'\{[^}]*\}', name.lstrip('~/'))
+            rx = r'[\w<>]+'.join(re.escape(x) for x in parts)
+            if not re.search(rx, readme):
+                missing.add(f'{p.name}: {name}')
+    assert not missing, f'undocumented in README.md: {sorted(missing)}'
