@@ -33,8 +33,13 @@ if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
 fi
 [ -x "$venv/bin/python" ] || "$py" -m venv "$venv" || die "could not create a virtual environment at $venv (Debian: apt-get install python3.11-venv)"
 echo "setup_env: installing pinned dependencies into $venv (a few minutes the first time)"
+# (the machine's pip config names local mirrors that may be absent: hide pip's warnings on those)
+set +o pipefail
 "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt \
-  || die "pip could not install requirements.txt (is a package index reachable?)"
+  2>&1 | grep -v '^WARNING: Location .* is ignored'
+status=${PIPESTATUS[0]}
+set -o pipefail
+[ "$status" = 0 ] || die "pip could not install requirements.txt (is a package index reachable?)"
 # The checkout itself goes on the venv's path (like an editable install, without a build step).
 site="$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
 echo "$here" > "$site/cleaning_cell_checkout.pth"
