@@ -11,6 +11,7 @@ NODES = [
     'sim_driver = cleaning_cell.nodes.sim_driver:main',
     'perception = cleaning_cell.nodes.perception:main',
     'trajectory_generator = cleaning_cell.nodes.trajectory_generator:main',
+    'setup_planner = cleaning_cell.nodes.setup_planner:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',

@@ -1,0 +1,459 @@
+"""Benchmark: setup planning on the four synthetic surfaces of §IX-A (Tables II-V), for the Puma
+560 (the paper's robot) and the LBR iiwa, written side by side with the paper into BENCHMARKS.md.
+
+    python bench/setup_planning.py [--quick] [--robots puma560,iiwa] [--surfaces sine,...]
+
+Reachability results are cached per case in cache/setup_planning/ (git-ignored): one call is a
+pure function of the setup, so a rerun looks results up instead of recomputing them. Every n_rfc
+reported is the number of distinct reachability calls the algorithm itself made; "reach s" is
+n_rfc times the measured mean time of one call, "search s" the measured solver time.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench.report import BENCHMARKS, markdown_table, write_section  # noqa: E402
+from cleaning_cell.config import load_config  # noqa: E402
+from cleaning_cell.core.cost_model import (  # noqa: E402
+    CostModel,
+    build_cover_problem,
+    cost_model_from_config,
+)
+from cleaning_cell.core.reachability import make_reachability  # noqa: E402
+from cleaning_cell.core.robots import load_robot  # noqa: E402
+from cleaning_cell.core.setup_milp import solve_milp  # noqa: E402
+from cleaning_cell.core.setup_planning import make_patch_reach, make_reach_fn  # noqa: E402
+from cleaning_cell.core.setup_sampling import (  # noqa: E402
+    Candidates,
+    CountingReach,
+    fine_uniform,
+    hierarchical,
+    random_sampling,
+)
+from cleaning_cell.core.setup_search import branch_and_bound  # noqa: E402
+from cleaning_cell.core.setup_space import SetupSpace, default_space  # noqa: E402
+from cleaning_cell.core.stain import stain_for  # noqa: E402
+from cleaning_cell.core.surfaces import make_surface  # noqa: E402
+from cleaning_cell.core.transforms import make_transform  # noqa: E402
+
+CACHE = ROOT / 'cache' / 'setup_planning'
+SURFACES = ('sine', 'schwefel', 'concave_bowl', 'hyperboloid')
+ROBOTS = ('puma560', 'iiwa')
+TILT_DEG = 10.0                       # tool axis within 10 deg of the inward normal (cell.yaml)
+# Placement (the paper gives none): the sampled [0, 1 m] x [0, 1 m] region's corner in the
+# robot base frame (region_xyz) and the height of the part frame (lowest point of the part)
+# above the base frame origin (rest_z). The region lies in front of the robot, centred on its
+# x axis: part centres 0..1 m ahead and -0.5..0.5 m to the side.
+PLACEMENT = {
+    'puma560': {'region_xyz': (0.0, -0.5, 0.0), 'rest_z': 0.0},
+    'iiwa': {'region_xyz': (0.0, -0.5, 0.0), 'rest_z': -0.2},
+}
+FINE_STEPS = (0.05, 0.05, math.radians(10.0))     # Table II resolution: 50 mm, 50 mm, 10 deg
+COARSE = (3, 3, 4)                                # first hierarchical grid: 36 setups
+DESCENT_STEPS = FINE_STEPS                        # descent steps = the fine lattice spacing
+
+PAPER_II = {'sine': (4, 36), 'schwefel': (1, 1), 'concave_bowl': (5, 531),
+            'hyperboloid': (4, 751)}              # (setups in solution, non-dominated setups)
+PAPER_II_NRFC = 16317
+PAPER_III = {  # descent: {surface: (setups, n_rfc)}
+    'none': {'sine': (5, 36), 'schwefel': (1, 36), 'concave_bowl': (6, 36),
+             'hyperboloid': (5, 36)},
+    'CA_XY': {'sine': (4, 536), 'schwefel': (1, 264), 'concave_bowl': (5, 574),
+              'hyperboloid': (4, 457)},
+    'CA_XY_A': {'sine': (5, 1074), 'schwefel': (1, 811), 'concave_bowl': (5, 1179),
+                'hyperboloid': (4, 1089)},
+    'CA_XYA': {'sine': (5, 659), 'schwefel': (1, 426), 'concave_bowl': (7, 1209),
+               'hyperboloid': (5, 671)},
+}
+PAPER_IV = {  # descent: {surface: likelihood}; the paper lists 4 rows (CA_XY_T = CA_XY_alpha)
+    'none': {'sine': 0.0, 'schwefel': 0.13, 'concave_bowl': 0.01, 'hyperboloid': 0.05},
+    'CA_XY': {'sine': 0.19, 'schwefel': 0.35, 'concave_bowl': 0.21, 'hyperboloid': 0.32},
+    'CA_XY_A': {'sine': 0.07, 'schwefel': 0.54, 'concave_bowl': 0.04, 'hyperboloid': 0.01},
+    'CA_XYA': {'sine': 0.05, 'schwefel': 0.43, 'concave_bowl': 0.05, 'hyperboloid': 0.08},
+}
+PAPER_V = {  # (guiding, pruning): {surface: node expansions}
+    (True, True): {'sine': 20286, 'concave_bowl': 353630, 'hyperboloid': 569},
+    (False, True): {'sine': 39822, 'concave_bowl': 362208, 'hyperboloid': 679},
+    (True, False): {'sine': 1176109, 'concave_bowl': 16240590, 'hyperboloid': 3104},
+    (False, False): {'sine': 1188175, 'concave_bowl': 16242862, 'hyperboloid': 3138},
+}
+
+
+# --------------------------------------------------------------------------- cases
+
+class ReachStore(dict):
+    """setup key -> (P,) bool, loaded from and saved to an npz file; times every computation."""
+
+    def __init__(self, path: Path, n_patches: int):
+        super().__init__()
+        self.path = path
+        self.n_patches = n_patches
+        self.compute_time = 0.0
+        self.n_computed = 0
+        self.dirty = False
+        if path.exists():
+            with np.load(path) as z:
+                keys, bits = z['keys'], z['bits']
+                self.compute_time = float(z['compute_time'])
+                self.n_computed = int(z['n_computed'])
+            cover = np.unpackbits(bits, axis=1, count=n_patches).astype(bool)
+            for k, c in zip(map(tuple, keys.tolist()), cover, strict=True):
+                c.setflags(write=False)
+                super().__setitem__(k, c)
+
+    def __setitem__(self, key, value) -> None:
+        self.dirty = True
+        super().__setitem__(key, value)
+
+    def save(self) -> None:
+        if not self.dirty:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        keys = np.array(list(self.keys()), dtype=np.float64)
+        bits = np.packbits(np.array(list(self.values()), dtype=bool), axis=1)
+        tmp = self.path.with_suffix('.tmp.npz')
+        np.savez_compressed(tmp, keys=keys, bits=bits, compute_time=self.compute_time,
+                            n_computed=self.n_computed)
+        tmp.replace(self.path)
+        self.dirty = False
+
+    @property
+    def mean_call(self) -> float:
+        return self.compute_time / self.n_computed if self.n_computed else float('nan')
+
+
+@dataclass
+class Case:
+    robot: str
+    surface: str
+    space: SetupSpace
+    fn: object                     # sample -> (P,) bool, timed
+    store: ReachStore
+    areas: np.ndarray
+    passes: np.ndarray
+    fine_counts: list
+    results: dict = field(default_factory=dict)
+
+    def reach(self) -> CountingReach:
+        """A fresh counting wrapper over the shared store (its own n_rfc)."""
+        return CountingReach(self.space, self.fn, self.store)
+
+
+def make_case(robot_name: str, surface: str) -> Case:
+    robot = load_robot(robot_name)
+    reach = make_reachability(robot, 'fast', TILT_DEG)
+    mesh = make_surface(surface)
+    stain = stain_for(surface, mesh)
+    ids = np.flatnonzero(stain > 0)
+    place = PLACEMENT[robot_name]
+    space = default_space(make_transform(place['region_xyz']),
+                          make_transform((0.0, 0.0, place['rest_z'])))
+    patch_reach = make_patch_reach(reach, mesh, ids, np.eye(4))
+    raw = make_reach_fn(space, patch_reach, ids.size)
+    tag = hashlib.sha1(repr((robot_name, surface, place, TILT_DEG, ids.size,
+                             int(stain.sum()))).encode()).hexdigest()[:10]
+    store = ReachStore(CACHE / f'{robot_name}_{surface}_{tag}.npz', ids.size)
+
+    def timed(sample):
+        t0 = time.perf_counter()
+        out = raw(sample)
+        store.compute_time += time.perf_counter() - t0
+        store.n_computed += 1
+        return out
+
+    return Case(robot_name, surface, space, timed, store, mesh.face_areas[ids],
+                stain[ids].astype(np.int64), space.counts_for_steps(FINE_STEPS))
+
+
+def main_collect(robots, surfaces) -> None:
+    """Fill the reach cache with the fine grid of every case (the expensive part)."""
+    for r in robots:
+        for s in surfaces:
+            case = make_case(r, s)
+            t0 = time.perf_counter()
+            c = fine_uniform(case.space, case.reach(), case.fine_counts)
+            case.store.save()
+            print(f'{r:8s} {s:13s} fine grid: {c.n_rfc} calls, {len(c)} non-dominated, '
+                  f'covered {c.covered.mean():.3f}, {time.perf_counter() - t0:.0f} s, '
+                  f'mean call {case.store.mean_call * 1e3:.1f} ms', flush=True)
+
+
+# --------------------------------------------------------------------------- runs
+
+@dataclass
+class Run:
+    """One sampler run and its plan."""
+
+    n_candidates: int
+    n_rfc: int
+    setups: int
+    cost: float
+    solver: str
+    proved: bool
+    sample_s: float              # measured sampler time (reach results looked up)
+    reach_s: float               # n_rfc x mean measured reach call
+    build_s: float
+    solve_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def plan_run(case: Case, cands: Candidates, cost: CostModel, time_limit: float,
+             solver: str = 'milp', sample_s: float = 0.0) -> Run:
+    t0 = time.perf_counter()
+    pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
+    build_s = time.perf_counter() - t0
+    if solver == 'milp':
+        r = solve_milp(pb, time_limit)
+    else:
+        r = branch_and_bound(pb, time_limit, lazy_rows=True)
+    return Run(len(cands), cands.n_rfc, len(r.options), r.cost, r.solver, r.proved,
+               sample_s, cands.n_rfc * case.store.mean_call, build_s, r.time,
+               {'result': r, 'problem': pb})
+
+
+def timed_sampler(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
+
+
+def run_table_ii(case: Case, cost: CostModel, bb_limit: float) -> dict:
+    cands, t = timed_sampler(fine_uniform, case.space, case.reach(), case.fine_counts)
+    milp = plan_run(case, cands, cost, 60.0, 'milp', t)
+    pb = milp.extra['problem']
+    bb = branch_and_bound(pb, bb_limit, lazy_rows=True)
+    return {'candidates': cands, 'milp': milp, 'bb': bb, 'problem': pb}
+
+
+def run_table_iii(case: Case, cost: CostModel, descents) -> dict:
+    out = {}
+    for d in descents:
+        cands, t = timed_sampler(hierarchical, case.space, case.reach(), COARSE,
+                                 case.fine_counts, d, DESCENT_STEPS)
+        out[d] = plan_run(case, cands, cost, 30.0, 'milp', t)
+    return out
+
+
+def run_table_iv(case: Case, cost: CostModel, descents, trials: int, opt: Run,
+                 target: np.ndarray) -> dict:
+    out = {}
+    for d in descents:
+        hits_cost = hits_setups = 0
+        n_rfc, sizes, secs = [], [], []
+        for k in range(trials):
+            cands, t = timed_sampler(random_sampling, case.space, case.reach(), 1000 + k, 2000,
+                                     d, DESCENT_STEPS, target, None, 100, case.fine_counts)
+            run = plan_run(case, cands, cost, 10.0, 'milp', t)
+            hits_cost += run.cost <= opt.cost * (1 + 1e-9)
+            hits_setups += run.setups <= opt.setups
+            n_rfc.append(cands.n_rfc)
+            sizes.append(run.setups)
+            secs.append(t + run.build_s + run.solve_s)
+        out[d] = {'p_cost': hits_cost / trials, 'p_setups': hits_setups / trials,
+                  'n_rfc': statistics.median(n_rfc), 'setups': statistics.median(sizes),
+                  'secs': statistics.median(secs), 'trials': trials}
+    return out
+
+
+HEURISTICS = [(True, True), (False, True), (True, False), (False, False)]
+
+
+def run_table_v(case: Case, cost: CostModel, max_exp: int, time_limit: float) -> dict:
+    """Node expansions on the 36-setup coarse grid (the paper's Table V instance size), for the
+    paper's search (branching on every setup, its bound) and ours (element branching, strong
+    bound), each with the two heuristics on and off."""
+    cands = fine_uniform(case.space, case.reach(), list(COARSE))
+    pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
+    exact = solve_milp(pb, 30.0)
+    out = {'n_candidates': len(cands), 'optimum': exact.cost, 'setups': len(exact.options)}
+    for mode, kw in (('paper', {'bound': 'paper', 'branching': 'all'}),
+                     ('paper+strong', {'bound': 'strong', 'branching': 'all'}),
+                     ('ours', {'bound': 'strong', 'branching': 'element'})):
+        for g, p in HEURISTICS:
+            r = branch_and_bound(pb, time_limit, guiding=g, pruning=p, forced_move=True,
+                                 max_expansions=max_exp, **kw)
+            out[(mode, g, p)] = r
+    return out
+
+
+# --------------------------------------------------------------------------- report
+
+def fmt_s(x: float) -> str:
+    return f'{x:.2f}' if x < 10 else f'{x:.1f}' if x < 100 else f'{x:.0f}'
+
+
+def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
+    robots = [r for r in ROBOTS if r in results]
+    out = ['## Setup planning (§IX-A, Tables II-V)', '',
+           f'`python bench/setup_planning.py{" --quick" if quick else ""}` '
+           f'({elapsed / 60:.1f} min). Paper: Puma 560, its placement and stains unknown. '
+           'Here: the four surfaces of config/parts.yaml with their seeded 3-blob stains '
+           '(4200-4800 stained faces, 1-3 passes), tool axis within 10 deg of the inward '
+           'normal, the fast reachability of core/reachability.py, cost model of '
+           'config/planner.yaml (t_s 30 s, t_r 10 s per pass). Placement: the sampled '
+           '[0, 1 m] x [0, 1 m] region lies in front of the robot: part centres 0..1 m ahead '
+           'of the base and -0.5..0.5 m to the side, part resting at '
+           + ', '.join(f'z = {PLACEMENT[r]["rest_z"]:+.2f} m ({r})' for r in ROBOTS)
+           + ' in the base frame (the Puma shoulder is at 0.67 m, the iiwa\'s at 0.36 m). '
+           'n_rfc = distinct reachability calls of the algorithm; reach s = n_rfc x the '
+           'measured mean call; search s = measured solver time.', '']
+    # Table II
+    out += ['### Table II: fine uniform sampling (50 mm, 50 mm, 10 deg)', '']
+    rows = []
+    for r in robots:
+        for sfc in SURFACES:
+            res = results[r].get(sfc)
+            if not res:
+                continue
+            t2 = res['ii']
+            m, bb = t2['milp'], t2['bb']
+            ps, pn = PAPER_II[sfc]
+            rows.append([r, sfc, f'{m.setups} ({ps})', f'{m.n_candidates} ({pn})',
+                         f'{m.n_rfc} ({PAPER_II_NRFC})', fmt_s(m.reach_s),
+                         f'{m.cost:.0f}', 'yes' if m.proved else 'no', fmt_s(m.solve_s),
+                         f'{bb.cost:.0f}', 'yes' if bb.proved else 'no', fmt_s(bb.time),
+                         f'{bb.n_expansions}'])
+    out.append(markdown_table(
+        ['robot', 'surface', 'setups (paper)', 'non-dominated (paper)', 'n_rfc (paper)',
+         'reach s', 'T* s', 'MILP proved', 'MILP s', 'B&B T s', 'B&B proved', 'B&B s',
+         'B&B nodes'], rows))
+    out += ['', 'MILP and B&B both use lazy rows (core/setup_search.row_generation); T* is '
+            'the plan time incl. the constant contact time. The paper counts 16317 = '
+            '21 x 21 x 37 setups (alpha = 0 and 360 deg both); here alpha is periodic: '
+            '21 x 21 x 36.', '']
+    # Table III
+    out += ['### Table III: hierarchical uniform sampling (36 coarse setups, spacing halved '
+            'along x, y, alpha in turn)', '']
+    rows = []
+    for r in robots:
+        for sfc in SURFACES:
+            res = results[r].get(sfc)
+            if not res or 'iii' not in res:
+                continue
+            fine = res['ii']['milp']
+            for d, run in res['iii'].items():
+                ps, pn = PAPER_III[d][sfc]
+                ratio = fine.n_rfc / max(run.n_rfc, 1)
+                rows.append([r, sfc, d, f'{run.setups} ({ps})', f'{run.n_rfc} ({pn})',
+                             f'{ratio:.0f}x', 'yes' if run.cost <= fine.cost * (1 + 1e-9)
+                             else f'no (+{run.cost - fine.cost:.0f} s)',
+                             fmt_s(run.reach_s), fmt_s(run.solve_s)])
+    out.append(markdown_table(
+        ['robot', 'surface', 'descent', 'setups (paper)', 'n_rfc (paper)',
+         'fewer calls than fine', 'fine optimum reached', 'reach s', 'MILP s'], rows))
+    # Table IV
+    out += ['', f'### Table IV: random sampling, likelihood of the fine-uniform optimum over '
+            f'{trials} trials', '',
+            'Random setups are drawn from the fine grid\'s points and descents step by its '
+            'spacing, so every reachability result is a lookup of the Table II grid (the '
+            'paper samples continuously). "optimum" = the fine-uniform optimal cost; in '
+            'brackets the likelihood of its number of setups (the paper\'s criterion).', '']
+    rows = []
+    for r in robots:
+        for sfc in SURFACES:
+            res = results[r].get(sfc)
+            if not res or 'iv' not in res:
+                continue
+            for d, v in res['iv'].items():
+                paper = PAPER_IV.get(d, {}).get(sfc)
+                rows.append([r, sfc, d, f'{v["p_cost"]:.2f} ({v["p_setups"]:.2f})',
+                             '-' if paper is None else f'{paper:.2f}', f'{v["n_rfc"]:.0f}',
+                             f'{v["setups"]:.0f}', fmt_s(v['secs'])])
+    out.append(markdown_table(['robot', 'surface', 'descent', 'P(optimum) (P(setups))',
+                               'paper', 'median n_rfc', 'median setups', 'median s'], rows))
+    # Table V
+    out += ['', '### Table V: node expansions, heuristics on/off', '',
+            'On the 36-setup coarse grid (the paper: the sine with 36 uniform samples, 12 '
+            'non-dominated). "paper" = Alg. 2 as written (branch on every setup reaching a '
+            'remaining patch, bound t_s + min t_e); "+strong" = the same with the strong bound; '
+            '"ours" = element branching + strong bound. Expansions until the search ended '
+            '(proved); ">" = stopped at the node/time limit (then, in brackets, how far its '
+            'best plan is from the optimum). The paper\'s bound ignores the contact time of all '
+            'but one remaining setup; contact time (the same in every plan) is most of T here, '
+            'so that bound prunes almost nothing.', '']
+    rows = []
+    for r in robots:
+        for sfc in SURFACES:
+            res = results[r].get(sfc)
+            if not res or 'v' not in res:
+                continue
+            v = res['v']
+            for g, p in HEURISTICS:
+                cells = []
+                for mode in ('paper', 'paper+strong', 'ours'):
+                    run = v[(mode, g, p)]
+                    txt = f'{run.n_expansions}' if run.proved else f'> {run.n_expansions}'
+                    if not run.proved or abs(run.cost - v['optimum']) > 1e-6:
+                        txt += f' ({run.cost - v["optimum"]:+.0f} s)'
+                    cells.append(txt)
+                paper = PAPER_V[(g, p)].get(sfc)
+                rows.append([r, sfc, f'{v["n_candidates"]} / {v["setups"]}',
+                             'on' if g else 'off', 'on' if p else 'off',
+                             '-' if paper is None else str(paper)] + cells)
+    out.append(markdown_table(['robot', 'surface', 'non-dominated / setups', 'guiding',
+                               'pruning', 'paper', 'paper search', '+strong', 'ours'], rows))
+    return '\n'.join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--quick', action='store_true', help='fewer trials and smaller limits')
+    ap.add_argument('--collect', action='store_true', help='only fill the reach cache')
+    ap.add_argument('--robots', default=','.join(ROBOTS))
+    ap.add_argument('--surfaces', default=','.join(SURFACES))
+    ap.add_argument('--no-write', action='store_true', help='print, do not write BENCHMARKS.md')
+    a = ap.parse_args(argv)
+    robots, surfaces = a.robots.split(','), a.surfaces.split(',')
+    if a.collect:
+        main_collect(robots, surfaces)
+        return 0
+    t_start = time.perf_counter()
+    cost = cost_model_from_config(load_config('planner.yaml').section(
+        'setup_planner.ros__parameters'), load_config('cell.yaml'))
+    trials = 10 if a.quick else 100
+    descents_iii = ['none', 'CA_XY', 'CA_XY_A', 'CA_XYA']
+    descents_iv = ['none', 'CA_XY', 'CA_XY_A', 'CA_XYA']       # the paper's Table IV rows
+    results: dict = {}
+    for r in robots:
+        results[r] = {}
+        for sfc in surfaces:
+            t0 = time.perf_counter()
+            case = make_case(r, sfc)
+            res = results[r][sfc] = {}
+            res['ii'] = run_table_ii(case, cost, 20.0 if a.quick else 60.0)
+            res['iii'] = run_table_iii(case, cost, descents_iii)
+            target = res['ii']['candidates'].covered
+            res['iv'] = run_table_iv(case, cost, descents_iv, trials, res['ii']['milp'], target)
+            if sfc != 'schwefel':
+                res['v'] = run_table_v(case, cost, 10_000 if a.quick else 50_000,
+                                       2.0 if a.quick else 8.0)
+            case.store.save()
+            m = res['ii']['milp']
+            print(f'{r:8s} {sfc:13s} {time.perf_counter() - t0:6.1f} s: fine {m.setups} setups '
+                  f'T {m.cost:.0f} ({"proved" if m.proved else "not proved"}, MILP '
+                  f'{m.solve_s:.1f} s); hierarchical CA_XY {res["iii"]["CA_XY"].setups} setups '
+                  f'n_rfc {res["iii"]["CA_XY"].n_rfc}', flush=True)
+    body = report(results, a.quick, trials, time.perf_counter() - t_start)
+    if a.no_write:
+        print(body)
+    else:
+        write_section('setup_planning', body)
+        print(f'wrote the setup_planning section of {BENCHMARKS}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

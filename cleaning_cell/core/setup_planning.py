@@ -1,0 +1,568 @@
+"""Setup planning end to end: candidate setups from the reachability of the cleaning arm (and of
+the holding arm through the grasp), the plan (MILP and/or branch-and-bound), replanning from the
+passes still needed, and the patches no setup reaches.
+
+ROS-free: ``cleaning_cell.nodes.setup_planner`` wraps :class:`SetupPlanner`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.config import Config, ConfigError
+from cleaning_cell.core.cost_model import (
+    CostModel,
+    CoverProblem,
+    build_cover_problem,
+    cost_model_from_config,
+    sequence_time,
+)
+from cleaning_cell.core.setup_milp import solve_milp
+from cleaning_cell.core.setup_sampling import (
+    DESCENT_VARIANTS,
+    SAMPLERS,
+    Candidates,
+    CountingReach,
+    ReachFn,
+    fine_uniform,
+    hierarchical,
+    random_sampling,
+)
+from cleaning_cell.core.setup_search import (
+    BOUNDS,
+    BRANCHINGS,
+    SearchResult,
+    branch_and_bound,
+    relative_gap,
+)
+from cleaning_cell.core.setup_space import SetupSpace, setup_space_from_config
+from cleaning_cell.core.transforms import apply, invert, make_transform, rotate
+
+SOLVERS = ('auto', 'milp', 'branch_and_bound')
+CONFIRM = ('none', 'exact')
+PatchReach = Callable[[NDArray[np.float64]], NDArray[np.bool_]]   # T_world_part -> (P,) bool
+
+
+# --------------------------------------------------------------------------- settings
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """How candidates are sampled and which solver plans (planner.yaml ``sampling``, ``search``).
+
+    Grid and descent steps are one length (m) for every translation axis and one angle (rad) for
+    every rotation axis of the setup space; ``coarse_counts`` has one count per axis.
+    """
+
+    sampler: str = 'hierarchical'
+    fine_step: float = 0.05
+    fine_step_angle: float = math.radians(10.0)
+    coarse_counts: tuple[int, ...] = (3, 3, 4)
+    refine_order: tuple[str, ...] = ()
+    descent: str = 'CA_XY'
+    descent_step: float = 0.05
+    descent_step_angle: float = math.radians(10.0)
+    descent_max_iter: int = 100
+    random_seed: int = 0
+    random_max_samples: int = 200
+    solver: str = 'auto'
+    time_limit: float = 10.0
+    guiding: bool = True
+    pruning: bool = True
+    forced_move: bool = True
+    bound: str = 'strong'
+    branching: str = 'element'
+    confirm: str = 'none'
+    confirm_rounds: int = 3
+
+    def __post_init__(self) -> None:
+        checks = [('sampler', SAMPLERS), ('descent', tuple(DESCENT_VARIANTS)),
+                  ('solver', SOLVERS), ('bound', BOUNDS), ('branching', BRANCHINGS),
+                  ('confirm', CONFIRM)]
+        for name, choices in checks:
+            if getattr(self, name) not in choices:
+                raise ValueError(f'{name} {getattr(self, name)!r} not one of {list(choices)}')
+        for name in ('time_limit', 'fine_step', 'fine_step_angle', 'descent_step',
+                     'descent_step_angle'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name} must be > 0, got {getattr(self, name)!r}')
+
+    def steps(self, space: SetupSpace, kind: str = 'fine') -> NDArray[np.float64]:
+        """(D,) per-axis steps of the fine grid (``kind='fine'``) or of the descent."""
+        lin, ang = ((self.fine_step, self.fine_step_angle) if kind == 'fine'
+                    else (self.descent_step, self.descent_step_angle))
+        return np.array([ang if a.is_rotation else lin for a in space.axes])
+
+
+def settings_from_config(cfg: Config) -> PlannerSettings:
+    """PlannerSettings from the ``sampling`` and ``search`` sections of planner.yaml.
+
+    Raises:
+        ConfigError: a field is missing, of the wrong type or out of range (names it).
+    """
+    base = PlannerSettings()
+    counts = cfg.get('sampling.coarse_counts', list(base.coarse_counts))
+    if (not isinstance(counts, list) or not counts
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                       for v in counts)):
+        raise ConfigError(f'{cfg.source}: field \'sampling.coarse_counts\': must be a list of '
+                          f'integers >= 1 (one per axis), got {counts!r}')
+    order = cfg.get('sampling.refine_order', [])
+    if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
+        raise ConfigError(f'{cfg.source}: field \'sampling.refine_order\': must be a list of '
+                          f'axis names, got {order!r}')
+    deg = math.radians
+    return PlannerSettings(
+        sampler=cfg.get_str('sampling.method', base.sampler, choices=SAMPLERS),
+        fine_step=cfg.get_float('sampling.fine_step', base.fine_step, lo=1e-4, hi=10.0),
+        fine_step_angle=deg(cfg.get_float('sampling.fine_step_deg', 10.0, lo=0.01, hi=360.0)),
+        coarse_counts=tuple(counts),
+        refine_order=tuple(order),
+        descent=cfg.get_str('sampling.descent', base.descent, choices=tuple(DESCENT_VARIANTS)),
+        descent_step=cfg.get_float('sampling.descent_step', base.descent_step, lo=1e-4, hi=10.0),
+        descent_step_angle=deg(cfg.get_float('sampling.descent_step_deg', 10.0, lo=0.01,
+                                             hi=360.0)),
+        descent_max_iter=cfg.get_int('sampling.descent_max_iter', base.descent_max_iter, lo=1,
+                                     hi=10000),
+        random_seed=cfg.get_int('sampling.random_seed', base.random_seed, lo=0),
+        random_max_samples=cfg.get_int('sampling.random_max_samples', base.random_max_samples,
+                                       lo=1, hi=1_000_000),
+        solver=cfg.get_str('search.solver', base.solver, choices=SOLVERS),
+        time_limit=cfg.get_float('search.time_limit', base.time_limit, lo=0.01, hi=3600.0),
+        guiding=cfg.get_bool('search.guiding', base.guiding),
+        pruning=cfg.get_bool('search.pruning', base.pruning),
+        forced_move=cfg.get_bool('search.forced_move', base.forced_move),
+        bound=cfg.get_str('search.bound', base.bound, choices=BOUNDS),
+        branching=cfg.get_str('search.branching', base.branching, choices=BRANCHINGS),
+        confirm=cfg.get_str('search.confirm', base.confirm, choices=CONFIRM),
+        confirm_rounds=cfg.get_int('search.confirm_rounds', base.confirm_rounds, lo=1, hi=20),
+    )
+
+
+# --------------------------------------------------------------------------- candidates
+
+def sample_candidates(space: SetupSpace, reach: ReachFn | CountingReach,
+                      settings: PlannerSettings, target: ArrayLike | None = None,
+                      weights: ArrayLike | None = None) -> Candidates:
+    """Candidate setups by ``settings.sampler`` (dominated ones removed).
+
+    Args:
+        reach: sample (D,) -> (P,) bool.
+        target: (P,) bool patches the samplers try to cover (default all).
+        weights: (P,) descent score per patch (default 1: the paper's |P|).
+    """
+    fine_counts = space.counts_for_steps(settings.steps(space, 'fine'))
+    descent_steps = settings.steps(space, 'descent')
+    if settings.sampler == 'fine_uniform':
+        return fine_uniform(space, reach, fine_counts)
+    if settings.sampler == 'hierarchical':
+        if len(settings.coarse_counts) != space.dim:
+            raise ValueError(f'coarse_counts {list(settings.coarse_counts)} need {space.dim} '
+                             f'values ({", ".join(space.names)})')
+        return hierarchical(space, reach, settings.coarse_counts, fine_counts, settings.descent,
+                            descent_steps, target, weights,
+                            settings.refine_order or None, settings.descent_max_iter)
+    return random_sampling(space, reach, settings.random_seed, settings.random_max_samples,
+                           settings.descent, descent_steps, target, weights,
+                           settings.descent_max_iter)
+
+
+# --------------------------------------------------------------------------- solving
+
+def solve(pb: CoverProblem, settings: PlannerSettings) -> tuple[SearchResult, dict]:
+    """Plan ``pb`` with ``settings.solver``; 'auto' runs the MILP and, unless it proved the
+    optimum, branch-and-bound too, and keeps the cheaper plan (the MILP on ties).
+
+    Returns:
+        (the chosen result, {solver name: result} of every solver run).
+    """
+    runs: dict[str, SearchResult] = {}
+    if settings.solver in ('auto', 'milp'):
+        runs['milp'] = solve_milp(pb, settings.time_limit)
+    if settings.solver == 'branch_and_bound' or (
+            settings.solver == 'auto' and not runs['milp'].proved):
+        runs['branch_and_bound'] = branch_and_bound(
+            pb, settings.time_limit, guiding=settings.guiding, pruning=settings.pruning,
+            forced_move=settings.forced_move, bound=settings.bound,
+            branching=settings.branching)
+    best = min(runs.values(), key=lambda r: (r.cost, r.solver != 'milp'))
+    lb = max(r.lower_bound for r in runs.values())
+    if any(r.proved for r in runs.values()):
+        lb = best.cost
+    if lb > best.lower_bound:
+        best = replace(best, lower_bound=lb, gap=relative_gap(best.cost, lb),
+                       proved=best.proved or relative_gap(best.cost, lb) <= 1e-9)
+    return best, runs
+
+
+@dataclass
+class SetupPlan:
+    """A setup plan over the patches given to the planner.
+
+    Attributes:
+        rows: (q,) candidate rows of the setups, in execution order.
+        samples: (q, D) their configuration-space samples; poses: (q, 4, 4) T_world_part.
+        passes: (q,) passes each setup performs.
+        assignment: (P,) setup position (0..q-1) cleaning each patch; -1 for a clean patch and
+            for an uncoverable one.
+        cost: T, s (inf when nothing coverable was left uncovered... see ``complete``);
+            setup_time, contact_time, reposition_time: its parts, s.
+        solver, proved, gap, lower_bound, status: of the chosen solver; solve_time: s of all
+            solver runs; n_expansions: branch-and-bound nodes (0 if it did not run).
+        uncoverable: (k,) patch positions (into the caller's arrays) needing passes that no
+            candidate reaches; uncoverable_area: m^2.
+        n_rfc: reachability function calls spent on the candidates.
+    """
+
+    rows: NDArray[np.int64]
+    samples: NDArray[np.float64]
+    poses: NDArray[np.float64]
+    passes: NDArray[np.int64]
+    assignment: NDArray[np.int64]
+    cost: float
+    setup_time: float
+    contact_time: float
+    reposition_time: float
+    solver: str
+    proved: bool
+    gap: float
+    lower_bound: float
+    status: str
+    solve_time: float
+    n_expansions: int
+    uncoverable: NDArray[np.int64]
+    uncoverable_area: float
+    n_rfc: int = 0
+    n_candidates: int = 0
+    runs: dict = field(default_factory=dict)
+
+    @property
+    def n_setups(self) -> int:
+        return int(self.rows.size)
+
+    def summary(self) -> str:
+        """One line for logs and status messages."""
+        s = (f'{self.n_setups} setups, T = {self.cost:.1f} s ({self.solver}, '
+             f'{"proved optimal" if self.proved else f"gap {self.gap:.2%}"})')
+        if self.uncoverable.size:
+            s += (f'; {self.uncoverable.size} patches ({self.uncoverable_area * 1e4:.2f} cm^2) '
+                  f'unreachable')
+        return s
+
+
+def uncoverable(candidates: Candidates, passes: ArrayLike) -> NDArray[np.int64]:
+    """(k,) positions of patches needing passes that no candidate reaches."""
+    n = np.asarray(passes).reshape(-1)
+    if n.shape != (candidates.cover.shape[1],):
+        raise ValueError(f'passes {n.shape} must match the candidates\' '
+                         f'{candidates.cover.shape[1]} patches')
+    return np.flatnonzero((n > 0) & ~candidates.covered)
+
+
+def plan_setups(candidates: Candidates, areas: ArrayLike, passes: ArrayLike, cost: CostModel,
+                settings: PlannerSettings, space: SetupSpace | None = None,
+                setup_times: ArrayLike | None = None) -> SetupPlan:
+    """The least-time plan over ``candidates`` for the patches with passes > 0.
+
+    Patches no candidate reaches are reported (``uncoverable``) and the rest planned.
+
+    Args:
+        areas: (P,) m^2; passes: (P,) int passes still needed (0 = clean).
+        space: maps the chosen samples to poses (default: identity poses).
+        setup_times: (M,) s per candidate (default cost.setup_time).
+    """
+    a = np.asarray(areas, dtype=np.float64).reshape(-1)
+    n = np.asarray(passes).reshape(-1).astype(np.int64)
+    P = candidates.cover.shape[1]
+    if a.shape != (P,) or n.shape != (P,):
+        raise ValueError(f'areas {a.shape} and passes {n.shape} must be ({P},) like the '
+                         f'candidates\' cover {candidates.cover.shape}')
+    pb = build_cover_problem(candidates.cover, a, n, cost, setup_times)
+    best, runs = solve(pb, settings)
+    rows = np.array([int(pb.option_pose[v]) for v in best.options], dtype=np.int64)
+    levels = np.array([int(pb.option_level[v]) for v in best.options], dtype=np.int64)
+    return _finish(candidates, pb, best, runs, rows, levels, a, n, cost, space, setup_times)
+
+
+def _finish(candidates: Candidates, pb: CoverProblem, best: SearchResult, runs: dict,
+            rows: NDArray, levels: NDArray, a: NDArray, n: NDArray, cost: CostModel,
+            space: SetupSpace | None, setup_times: ArrayLike | None) -> SetupPlan:
+    P = candidates.cover.shape[1]
+    ts = (np.full(len(candidates), cost.setup_time) if setup_times is None
+          else np.asarray(setup_times, dtype=np.float64))
+    need = (n > 0) & candidates.covered
+    # first cover in execution order, each setup taking only patches within its passes
+    assignment = np.full(P, -1, dtype=np.int64)
+    for pos, (j, L) in enumerate(zip(rows.tolist(), levels.tolist(), strict=True)):
+        take = need & (assignment < 0) & candidates.cover[j] & (n <= L)
+        assignment[take] = pos
+    complete = not np.any(need & (assignment < 0))
+    keep = [pos for pos in range(rows.size) if np.any(assignment == pos)]
+    remap = np.full(rows.size + 1, -1, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    assignment = np.where(assignment >= 0, remap[assignment], -1)
+    rows = rows[keep]
+    passes = np.array([int(n[assignment == k].max()) for k in range(rows.size)], np.int64)
+    t_setup = float(ts[rows].sum())
+    t_contact = float(cost.contact_time(a[assignment >= 0], n[assignment >= 0]))
+    t_rep = float(cost.reposition_time * passes.sum())
+    total = t_setup + t_contact + t_rep if complete else math.inf
+    samples = candidates.samples[rows]
+    poses = (space.poses(samples) if space is not None and rows.size
+             else np.repeat(np.eye(4)[None], rows.size, axis=0))
+    unc = np.flatnonzero((n > 0) & ~candidates.covered)
+    return SetupPlan(
+        rows=rows, samples=samples, poses=poses, passes=passes, assignment=assignment,
+        cost=total, setup_time=t_setup, contact_time=t_contact, reposition_time=t_rep,
+        solver=best.solver, proved=best.proved and complete,
+        gap=best.gap if complete else 1.0, lower_bound=best.lower_bound, status=best.status,
+        solve_time=float(sum(r.time for r in runs.values())),
+        n_expansions=int(runs['branch_and_bound'].n_expansions) if 'branch_and_bound' in runs
+        else 0,
+        uncoverable=unc, uncoverable_area=float(a[unc].sum()), n_rfc=candidates.n_rfc,
+        n_candidates=len(candidates), runs=runs)
+
+
+def replan(candidates: Candidates, areas: ArrayLike, passes_left: ArrayLike, cost: CostModel,
+           settings: PlannerSettings, executed: Sequence[int] = (),
+           space: SetupSpace | None = None) -> SetupPlan:
+    """Plan what remains after the setups ``executed`` (candidate rows, in order).
+
+    ``passes_left`` (P,) are the passes perception still reports per patch. The part is in the
+    last executed setup, so staying there costs no setup time; any candidate (executed ones
+    included) may be planned again.
+    """
+    ex = [int(j) for j in executed]
+    for j in ex:
+        if not 0 <= j < len(candidates):
+            raise ValueError(f'executed setup {j} is not a candidate row '
+                             f'(0..{len(candidates) - 1})')
+    ts = np.full(len(candidates), cost.setup_time)
+    if ex:
+        ts[ex[-1]] = 0.0
+    return plan_setups(candidates, areas, passes_left, cost, settings, space, ts)
+
+
+def check_plan(plan: SetupPlan, candidates: Candidates, areas: ArrayLike, passes: ArrayLike,
+               cost: CostModel, setup_times: ArrayLike | None = None) -> float:
+    """T, s, of the plan's setup order recomputed by the first-cover rule (for tests/benchmarks).
+
+    Differs from ``plan.cost`` only if a setup would take patches needing more passes than it
+    performs, which the planner never assigns.
+    """
+    return sequence_time(plan.rows.tolist(), candidates.cover, areas, passes, cost, setup_times)
+
+
+# --------------------------------------------------------------------------- reach functions
+
+def make_patch_reach(reach, mesh, patch_ids: ArrayLike, T_world_base: ArrayLike
+                     ) -> PatchReach:
+    """T_world_part (4, 4) -> (P,) bool: the patches ``patch_ids`` (faces of ``mesh``) the arm
+    reaches, all three vertices with the tool axis about the inward face normal.
+
+    Same answer as ``reachability.reachable_patches``; checks vertex k only for faces whose
+    earlier vertices passed (a face needs all three), which saves work on unreachable faces.
+
+    Args:
+        reach: a ``Reachability`` (``.check(points, axes)``, base frame).
+        mesh: a PartMesh (vertices, faces, face_normals in the part frame).
+        T_world_base: (4, 4) the arm's base in the world.
+    """
+    ids = np.asarray(patch_ids, dtype=np.int64).reshape(-1)
+    T_base_world = invert(np.asarray(T_world_base, dtype=np.float64))
+    F = np.asarray(mesh.faces)[ids]
+    V = np.asarray(mesh.vertices)
+    N = np.asarray(mesh.face_normals)[ids]
+
+    def patch_reach(T_world_part: NDArray[np.float64]) -> NDArray[np.bool_]:
+        T = T_base_world @ np.asarray(T_world_part, dtype=np.float64)
+        inward = -rotate(T, N)
+        alive = np.arange(ids.size)
+        for k in range(3):
+            if alive.size == 0:
+                break
+            ok = np.asarray(reach.check(apply(T, V[F[alive, k]]), inward[alive]), dtype=bool)
+            alive = alive[ok]
+        out = np.zeros(ids.size, dtype=bool)
+        out[alive] = True
+        return out
+
+    return patch_reach
+
+
+def make_holder_check(holder, T_flange_part: ArrayLike, ik_seeds: int = 4,
+                      rng_seed: int = 3) -> Callable[[NDArray[np.float64]], bool]:
+    """T_world_part -> bool: the holding arm reaches the flange pose that puts the part there
+    through the grasp ``T_flange_part`` (4, 4) (pose IK on the holder, ``ik.solve_pose_ik``)."""
+    from cleaning_cell.core.ik import solve_pose_ik  # noqa: PLC0415
+
+    T_part_flange = invert(np.asarray(T_flange_part, dtype=np.float64))
+    T_base_world = invert(holder.T_world_base)
+
+    def holder_ok(T_world_part: NDArray[np.float64]) -> bool:
+        T = T_base_world @ np.asarray(T_world_part, dtype=np.float64) @ T_part_flange
+        return bool(solve_pose_ik(holder, T, seeds=ik_seeds, rng_seed=rng_seed).success)
+
+    return holder_ok
+
+
+def make_reach_fn(space: SetupSpace, patch_reach: PatchReach, n_patches: int,
+                  holder_ok: Callable[[NDArray[np.float64]], bool] | None = None) -> ReachFn:
+    """sample (D,) -> (P,) bool: the patches reached in that setup; nothing when the holder
+    cannot present the part there."""
+    def reach_fn(sample: NDArray[np.float64]) -> NDArray[np.bool_]:
+        T = space.pose(sample)
+        if holder_ok is not None and not holder_ok(T):
+            return np.zeros(n_patches, dtype=bool)
+        return patch_reach(T)
+
+    return reach_fn
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+@dataclass
+class Part:
+    """What the planner needs of a part: the mesh and the stained patches.
+
+    Attributes:
+        mesh: PartMesh (part frame).
+        patch_ids: (P,) face indices of the stained patches, ascending; passes: (P,) passes;
+        areas: (P,) m^2 (default the mesh's face areas).
+    """
+
+    mesh: object
+    patch_ids: NDArray[np.int64]
+    passes: NDArray[np.int64]
+    areas: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        self.patch_ids = np.asarray(self.patch_ids, dtype=np.int64).reshape(-1)
+        self.passes = np.asarray(self.passes).reshape(-1).astype(np.int64)
+        self.areas = np.asarray(self.areas, dtype=np.float64).reshape(-1)
+        n = self.patch_ids.size
+        if self.passes.shape != (n,) or self.areas.shape != (n,):
+            raise ValueError(f'patch_ids ({n}), passes {self.passes.shape} and areas '
+                             f'{self.areas.shape} must have the same length')
+        if n and (np.any(np.diff(self.patch_ids) <= 0) or self.patch_ids[0] < 0):
+            raise ValueError('patch_ids must be distinct, ascending face indices')
+        if n and self.patch_ids[-1] >= self.mesh.n_faces:
+            raise ValueError(f'patch id {int(self.patch_ids[-1])} is not a face of the part '
+                             f'({self.mesh.n_faces} faces)')
+        if (self.passes < 0).any() or not np.isfinite(self.areas).all() or (self.areas < 0).any():
+            raise ValueError('passes must be >= 0 and areas finite and >= 0')
+
+
+class SetupPlanner:
+    """The configured pipeline: space, cost model, reachability of the cleaner (fast, and exact
+    to confirm), the holder check; caches candidates per part and patch set for replanning."""
+
+    def __init__(self, space: SetupSpace, cost: CostModel, settings: PlannerSettings,
+                 cleaner_reach, T_world_cleaner: ArrayLike, exact_reach=None,
+                 holder_ok: Callable[[NDArray[np.float64]], bool] | None = None):
+        self.space = space
+        self.cost = cost
+        self.settings = settings
+        self.cleaner_reach = cleaner_reach
+        self.exact_reach = exact_reach
+        self.T_world_cleaner = np.asarray(T_world_cleaner, dtype=np.float64)
+        self.holder_ok = holder_ok
+        self._holder_cache: dict = {}
+        self._full: Candidates | None = None      # candidates over the sampled patch set
+        self._mesh = None
+        self._ids = np.zeros(0, dtype=np.int64)   # the sampled patch set, sorted
+        self._cols = np.zeros(0, dtype=np.int64)
+        self.candidates: Candidates | None = None
+        self.part: Part | None = None
+        self.sampling_time = 0.0
+
+    @classmethod
+    def from_config(cls, planner: Config, cell: Config,
+                    settings: PlannerSettings | None = None) -> SetupPlanner:
+        """Build from planner.yaml (its ``setup_planner.ros__parameters`` section or a plain
+        mapping with space/sampling/search/cost) and cell.yaml (robots, tool, grasp)."""
+        from cleaning_cell.core.reachability import reachability_from_config  # noqa: PLC0415
+        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+
+        space = setup_space_from_config(planner)
+        settings = settings or settings_from_config(planner)
+        cost = cost_model_from_config(planner, cell)
+        cleaner = load_robot('cleaner', cell)
+        fast = reachability_from_config(cleaner, cell, method='fast')
+        exact = (reachability_from_config(cleaner, cell, method='exact', witness=fast)
+                 if settings.confirm == 'exact' else None)
+        holder_ok = None
+        if planner.get_bool('holder.check', True):
+            holder = load_robot('holder', cell)
+            grasp = make_transform(cell.get_vector('grasp.xyz', 3),
+                                   cell.get_vector('grasp.rpy', 3))
+            holder_ok = make_holder_check(holder, grasp,
+                                          planner.get_int('holder.ik_seeds', 4, lo=0, hi=100))
+        return cls(space, cost, settings, fast, cleaner.T_world_base, exact, holder_ok)
+
+    def _holder(self, T_world_part: NDArray[np.float64]) -> bool:
+        key = tuple(np.round(T_world_part, 9).reshape(-1).tolist())
+        if key not in self._holder_cache:
+            self._holder_cache[key] = self.holder_ok(T_world_part)
+        return self._holder_cache[key]
+
+    def candidates_for(self, part: Part) -> Candidates:
+        """Candidate setups of this part's patches: sampled once per mesh and patch set; a
+        later patch set within the sampled one (a replan: fewer patches left) reuses them."""
+        ids = np.asarray(part.patch_ids, dtype=np.int64)
+        full = self._full
+        reuse = (full is not None and self._mesh is part.mesh
+                 and np.isin(ids, self._ids).all())
+        if not reuse:
+            t0 = time.perf_counter()
+            pr = make_patch_reach(self.cleaner_reach, part.mesh, ids, self.T_world_cleaner)
+            fn = make_reach_fn(self.space, pr, ids.size,
+                               self._holder if self.holder_ok is not None else None)
+            full = sample_candidates(self.space, fn, self.settings, None, part.areas)
+            self.sampling_time = time.perf_counter() - t0
+            self._full, self._mesh, self._ids = full, part.mesh, ids.copy()
+        cols = np.searchsorted(self._ids, ids) if self._ids.size else np.zeros(0, np.int64)
+        self._cols = cols
+        self.candidates = Candidates(full.samples, full.cover[:, cols], full.n_rfc, full.method)
+        self.part = part
+        return self.candidates
+
+    def plan(self, part: Part, executed: Sequence[int] = ()) -> SetupPlan:
+        """Plan (or, with ``executed`` candidate rows, replan) the part's stained patches; with
+        ``confirm='exact'`` the plan's setups are re-checked by exact IK and the plan is
+        recomputed while a setup loses an assigned patch."""
+        cands = self.candidates_for(part)
+        for _ in range(self.settings.confirm_rounds):
+            plan = replan(cands, part.areas, part.passes, self.cost, self.settings, executed,
+                          self.space)
+            if self.exact_reach is None or not self._confirm(part, cands, plan):
+                return plan
+        return plan
+
+    def _confirm(self, part: Part, cands: Candidates, plan: SetupPlan) -> bool:
+        """Exact-check each planned setup on its assigned patches; drop the ones that fail from
+        its cover. True if anything changed (replan needed)."""
+        changed = False
+        for pos, j in enumerate(plan.rows.tolist()):
+            mine = np.flatnonzero(plan.assignment == pos)
+            pr = make_patch_reach(self.exact_reach, part.mesh, part.patch_ids[mine],
+                                  self.T_world_cleaner)
+            ok = pr(plan.poses[pos])
+            if not ok.all():
+                cands.cover[j, mine[~ok]] = False
+                self._full.cover[j, self._cols[mine[~ok]]] = False
+                changed = True
+        return changed
+
+
+def part_from_stain(mesh, passes_per_face: ArrayLike) -> Part:
+    """Part with every face needing passes > 0 as a patch (areas from the mesh)."""
+    n = np.asarray(passes_per_face).reshape(-1)
+    if n.shape != (mesh.n_faces,):
+        raise ValueError(f'passes ({n.shape}) must have one value per face ({mesh.n_faces})')
+    ids = np.flatnonzero(n > 0)
+    return Part(mesh, ids, n[ids].astype(np.int64), np.asarray(mesh.face_areas)[ids])

@@ -1,0 +1,389 @@
+"""The ``setup_planner`` node: plans the setups (part poses), their order and the patches each
+cleans from the latest stain map; publishes the plan, RViz markers and the cell status.
+
+Subscribes ``stain/patches`` (PointCloud2, frame ``part``) and ``part/pose`` (PoseStamped,
+world). Publishes ``plan/setups`` (PoseArray of T_world_part, execution order),
+``plan/assignment`` (PointCloud2: triangle_id, setup_index (-1 = uncoverable), passes, x, y, z),
+``plan/markers`` (MarkerArray) and ``cell/status`` (DiagnosticStatus). Service
+``setup_planner/plan`` (std_srvs/Trigger) plans from the latest stain map. Parameters: every key
+of ``config/planner.yaml`` (``cost.setup_time``, ``sampling.method``, ...), validated by the
+same core code that reads the file.
+"""
+from __future__ import annotations
+
+import array
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, PoseArray, PoseStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import ColorRGBA
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from cleaning_cell import conversions as conv
+from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.core.cost_model import cost_model_from_config
+from cleaning_cell.core.setup_planning import (
+    Part,
+    SetupPlan,
+    SetupPlanner,
+    settings_from_config,
+)
+from cleaning_cell.core.setup_space import setup_space_from_config
+from cleaning_cell.qos import LATCHED
+
+SECTION = 'setup_planner.ros__parameters'
+NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
+STARTUP_ONLY = {'part', 'part_folder', 'mesh_file'}
+# name: (description, lo, hi) of the numeric parameters; the rest: description only
+RANGES = {
+    'cost.setup_time': ('s, t_s: changing the part pose', 0.0, 1e5),
+    'cost.tool_speed': ('m/s, sweep speed in contact', 1e-4, 2.0),
+    'cost.overlap': ('fraction of the tip width shared by adjacent raster lines', 0.0, 0.95),
+    'cost.reposition_time': ('s per pass: approach, retract, jumps', 0.0, 1e4),
+    'sampling.fine_step': ('m, fine grid step along translation axes', 1e-4, 10.0),
+    'sampling.fine_step_deg': ('deg, fine grid step along rotation axes', 0.01, 360.0),
+    'sampling.descent_step': ('m per descent step along translation axes', 1e-4, 10.0),
+    'sampling.descent_step_deg': ('deg per descent step along rotation axes', 0.01, 360.0),
+    'sampling.descent_max_iter': ('most steps per descent phase', 1, 10000),
+    'sampling.random_seed': ('seed of random sampling', 0, 2 ** 31 - 1),
+    'sampling.random_max_samples': ('random sampling gives up after this many', 1, 1_000_000),
+    'search.time_limit': ('s, T_max of each solver', 0.01, 3600.0),
+    'search.confirm_rounds': ('most replans after the exact check drops a patch', 1, 20),
+    'holder.ik_seeds': ('random restarts of the holder pose IK', 0, 100),
+}
+TEXT = {
+    'space.axes': 'setup axes: x, y, z (m), alpha, beta, gamma (rad, about z, y, x)',
+    'space.lo': 'lower bound per axis', 'space.hi': 'upper bound per axis',
+    'space.periodic': 'axis wraps (angles)', 'space.region_xyz': 'm, region corner in world',
+    'space.region_rpy': 'rad, region orientation', 'space.rest_xyz': 'm, part frame offset',
+    'space.rest_rpy': 'rad, part frame rotation',
+    'sampling.method': 'fine_uniform | hierarchical | random',
+    'sampling.coarse_counts': 'first hierarchical grid, points per axis',
+    'sampling.refine_order': 'axes refined in turn',
+    'sampling.descent': 'none | C_XY | CA_XY | C_XY_A | CA_XY_A | C_XYA | CA_XYA (Table I)',
+    'search.solver': 'auto | milp | branch_and_bound',
+    'search.guiding': 'sort branches by cleaning rate', 'search.pruning': 'lower-bound pruning',
+    'search.forced_move': 'take the only setup of a patch', 'search.bound': 'paper | strong',
+    'search.branching': 'all | element', 'search.confirm': 'none | exact (numerical IK)',
+    'holder.check': 'setups must be reachable by the holding arm (pose IK through the grasp)',
+    'part': 'parts.yaml part the stain map refers to (default: its demo_part)',
+    'part_folder': 'a prepared part folder (tools.prepare_part): its mesh.ply',
+    'mesh_file': 'a part mesh file (triangle index = patch id)',
+    'plan_on_stain': 'plan whenever a new stain map arrives',
+}
+PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
+           (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5),
+           (0.74, 0.74, 0.13), (0.09, 0.75, 0.81)]
+
+
+def _flatten(d: dict, prefix: str = '') -> dict:
+    out = {}
+    for k, v in d.items():
+        name = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + '.'))
+        else:
+            out[name] = v
+    return out
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for name, v in flat.items():
+        node = out
+        *head, last = name.split('.')
+        for k in head:
+            node = node.setdefault(k, {})
+        node[last] = v
+    return out
+
+
+def _plain(v):
+    """A parameter value as plain Python (arrays -> lists)."""
+    if isinstance(v, (array.array, tuple, list)):
+        return list(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def _descriptor(name: str, value) -> ParameterDescriptor:
+    text, lo, hi = RANGES.get(name, (TEXT.get(name, name), None, None))
+    d = ParameterDescriptor(description=text)
+    if lo is not None and isinstance(value, int) and not isinstance(value, bool):
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    elif lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
+
+
+def check_planner_config(cfg: Config) -> None:
+    """Raise ConfigError naming the field if the planner configuration is invalid."""
+    space = setup_space_from_config(cfg)
+    settings = settings_from_config(cfg)
+    cost_model_from_config(cfg, load_config('cell.yaml'))
+    if settings.sampler == 'hierarchical' and len(settings.coarse_counts) != space.dim:
+        raise ConfigError(f'{cfg.source}: field \'sampling.coarse_counts\': needs {space.dim} '
+                          f'values ({", ".join(space.names)}), got {list(settings.coarse_counts)}')
+    bad = [o for o in settings.refine_order if o not in space.names]
+    if bad:
+        raise ConfigError(f'{cfg.source}: field \'sampling.refine_order\': {bad} not axes of '
+                          f'the space {list(space.names)}')
+
+
+class SetupPlannerNode(Node):
+    """Thin adapter: stain map -> core.setup_planning.SetupPlanner -> plan messages."""
+
+    def __init__(self) -> None:
+        super().__init__('setup_planner')
+        self.declare_parameter('config_file', 'planner.yaml', ParameterDescriptor(
+            description='planner YAML giving the parameter defaults (name in config/ or a path)'))
+        defaults = load_config(self.get_parameter('config_file').value).section(SECTION)
+        self._names = []
+        for name, value in _flatten(defaults.data).items():
+            self.declare_parameter(name, value, _descriptor(name, value))
+            self._names.append(name)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.cell = load_config('cell.yaml')
+        check_planner_config(self._config())          # the file itself must be valid
+        self.mesh = self._load_mesh()
+
+        self._lock = threading.Lock()
+        self._plan_lock = threading.Lock()              # one plan at a time
+        self._planner: SetupPlanner | None = None
+        self._stain: Part | None = None
+        self._stain_msg: PointCloud2 | None = None
+        self._part_pose: np.ndarray | None = None
+        self._plan: SetupPlan | None = None
+        group = ReentrantCallbackGroup()
+        self._planning = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(PointCloud2, 'stain/patches', self.on_stain, LATCHED,
+                                 callback_group=group)
+        self.create_subscription(PoseStamped, 'part/pose', self.on_part_pose, LATCHED,
+                                 callback_group=group)
+        self.pub_setups = self.create_publisher(PoseArray, 'plan/setups', LATCHED)
+        self.pub_assign = self.create_publisher(PointCloud2, 'plan/assignment', LATCHED)
+        self.pub_markers = self.create_publisher(MarkerArray, 'plan/markers', LATCHED)
+        self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
+        self.create_service(Trigger, 'setup_planner/plan', self.on_plan,
+                            callback_group=self._planning)
+        self._status('idle', 'ok', f'ready: part {self.mesh.name!r} ({self.mesh.n_faces} '
+                                   f'triangles); waiting for stain/patches')
+        self.get_logger().info(f'setup_planner ready: part {self.mesh.name!r}')
+
+    # ------------------------------------------------------------------ parameters
+    def _config(self, overrides: dict | None = None) -> Config:
+        flat = {n: _plain(self.get_parameter(n).value) for n in self._names
+                if n not in NODE_ONLY}
+        for k, v in (overrides or {}).items():
+            if k in flat:
+                flat[k] = _plain(v)
+        return Config(_nest(flat), 'setup_planner parameters')
+
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {}
+        for p in params:
+            if p.name in STARTUP_ONLY and self.executor is not None:
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} is read at start-up only')
+            changes[p.name] = p.value
+        try:
+            check_planner_config(self._config(changes))
+        except (ConfigError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            if any(n not in NODE_ONLY for n in changes):
+                self._planner = None                  # rebuilt (and resampled) at next plan
+        return SetParametersResult(successful=True)
+
+    def _load_mesh(self):
+        from cleaning_cell.core.mesh import MeshError, load_mesh  # noqa: PLC0415
+        from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+        folder = self.get_parameter('part_folder').value
+        path = self.get_parameter('mesh_file').value
+        try:
+            if folder:
+                return load_mesh(Path(folder) / 'mesh.ply', validate=False,
+                                 name=Path(folder).name)
+            if path:
+                return load_mesh(Path(path))
+            return build_part(self.get_parameter('part').value or demo_part_name()).mesh
+        except (MeshError, ValueError, TypeError) as exc:
+            raise ConfigError(f'setup_planner: cannot load the part: {exc}') from None
+
+    def _get_planner(self) -> SetupPlanner:
+        with self._lock:
+            if self._planner is None:
+                self._planner = SetupPlanner.from_config(self._config(), self.cell)
+            return self._planner
+
+    # ------------------------------------------------------------------ inputs
+    def on_stain(self, msg: PointCloud2) -> None:
+        try:
+            f = conv.fields_from_pointcloud2(msg, ['triangle_id', 'passes', 'area'])
+            ids = f['triangle_id'].astype(np.int64)
+            order = np.argsort(ids, kind='stable')
+            ids, passes = ids[order], f['passes'].astype(np.int64)[order]
+            areas = f['area'].astype(np.float64)[order]
+            keep = passes > 0
+            part = Part(self.mesh, ids[keep], passes[keep], areas[keep])
+        except (ValueError, KeyError) as exc:
+            self.get_logger().error(f'stain/patches rejected: {exc}')
+            self._status('error', 'error', f'stain/patches rejected: {exc}')
+            return
+        with self._lock:
+            self._stain, self._stain_msg = part, msg
+        self.get_logger().info(f'stain map: {part.patch_ids.size} triangles need passes, '
+                               f'{part.areas.sum() * 1e4:.1f} cm^2')
+        if self.get_parameter('plan_on_stain').value:
+            threading.Thread(target=self._plan_and_publish, daemon=True).start()
+
+    def on_part_pose(self, msg: PoseStamped) -> None:
+        try:
+            self._part_pose = conv.matrix_from_pose(msg.pose)
+        except ValueError as exc:
+            self.get_logger().error(f'part/pose rejected: {exc}')
+
+    # ------------------------------------------------------------------ planning
+    def on_plan(self, request: Trigger.Request, response: Trigger.Response
+                ) -> Trigger.Response:
+        response.success, response.message = self._plan_and_publish()
+        return response
+
+    def _plan_and_publish(self) -> tuple[bool, str]:
+        with self._plan_lock:
+            return self._plan_locked()
+
+    def _plan_locked(self) -> tuple[bool, str]:
+        with self._lock:
+            part = self._stain
+        if part is None:
+            return False, 'no stain map yet (stain/patches)'
+        self._status('planning', 'ok', f'planning {part.patch_ids.size} triangles')
+        t0 = time.perf_counter()
+        try:
+            plan = self._get_planner().plan(part)
+        except (ConfigError, ValueError) as exc:
+            self._status('error', 'error', f'planning failed: {exc}')
+            return False, f'planning failed: {exc}'
+        except Exception as exc:  # keep serving; say what it was
+            self.get_logger().error(f'planning failed unexpectedly: {exc!r}')
+            self._status('error', 'error', f'internal error: {exc!r}')
+            return False, f'internal error: {exc!r}'
+        elapsed = time.perf_counter() - t0
+        self._plan = plan
+        stamp = self.get_clock().now().to_msg()
+        self.pub_setups.publish(conv.pose_array_from_matrices(list(plan.poses), 'world', stamp))
+        self.pub_assign.publish(self._assignment_msg(part, plan, stamp))
+        self.pub_markers.publish(self._markers(part, plan, stamp))
+        level = 'warn' if plan.uncoverable.size else 'ok'
+        message = f'{plan.summary()} in {elapsed:.1f} s'
+        self._status('planned', level, message, plan, part, elapsed)
+        self.get_logger().info(f'plan: {message}')
+        return True, message
+
+    def _assignment_msg(self, part: Part, plan: SetupPlan, stamp) -> PointCloud2:
+        centroids = np.asarray(self.mesh.face_centroids)[part.patch_ids]
+        return conv.pointcloud2_from_fields({
+            'x': centroids[:, 0].astype(np.float32), 'y': centroids[:, 1].astype(np.float32),
+            'z': centroids[:, 2].astype(np.float32),
+            'triangle_id': part.patch_ids.astype(np.uint32),
+            'setup_index': plan.assignment.astype(np.int32),
+            'passes': np.clip(part.passes, 0, 255).astype(np.uint8)}, 'part', stamp)
+
+    def _markers(self, part: Part, plan: SetupPlan, stamp) -> MarkerArray:
+        out = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
+        T = self._part_pose if self._part_pose is not None else (
+            plan.poses[0] if plan.n_setups else np.eye(4))
+        tri = np.asarray(self.mesh.vertices)[np.asarray(self.mesh.faces)[part.patch_ids]]
+        tri = tri @ T[:3, :3].T + T[:3, 3]                    # (P, 3, 3) in world
+        groups = [(k, plan.assignment == k) for k in range(plan.n_setups)]
+        groups.append((-1, plan.assignment < 0))
+        for k, sel in groups:
+            if not sel.any():
+                continue
+            m = Marker(ns='stain' if k >= 0 else 'uncoverable', id=max(k, 0),
+                       type=Marker.TRIANGLE_LIST, action=Marker.ADD)
+            m.header.frame_id, m.header.stamp = 'world', stamp
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = 1.0
+            r, g, b = PALETTE[k % len(PALETTE)] if k >= 0 else (0.1, 0.1, 0.1)
+            m.color = ColorRGBA(r=r, g=g, b=b, a=1.0)
+            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                        for p in tri[sel].reshape(-1, 3)]
+            out.markers.append(m)
+        for k in range(plan.n_setups):
+            r, g, b = PALETTE[k % len(PALETTE)]
+            arrow = Marker(ns='setups', id=k, type=Marker.ARROW, action=Marker.ADD)
+            arrow.header.frame_id, arrow.header.stamp = 'world', stamp
+            arrow.pose = conv.pose_from_matrix(plan.poses[k])
+            arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.15, 0.015, 0.015
+            arrow.color = ColorRGBA(r=r, g=g, b=b, a=1.0)
+            label = Marker(ns='setup_labels', id=k, type=Marker.TEXT_VIEW_FACING,
+                           action=Marker.ADD, text=f'setup {k + 1}: {int(plan.passes[k])} '
+                                                    f'pass{"es" if plan.passes[k] > 1 else ""}')
+            label.header.frame_id, label.header.stamp = 'world', stamp
+            label.pose = conv.pose_from_matrix(plan.poses[k])
+            label.pose.position.z += 0.08
+            label.scale.z = 0.04
+            label.color = ColorRGBA(r=r, g=g, b=b, a=1.0)
+            out.markers += [arrow, label]
+        return out
+
+    def _status(self, phase: str, level: str, message: str, plan: SetupPlan | None = None,
+                part: Part | None = None, elapsed: float = 0.0) -> None:
+        values: dict[str, object] = {'phase': phase}
+        if plan is not None and part is not None:
+            unc = part.patch_ids[plan.uncoverable]
+            values.update({
+                'setup': f'0/{plan.n_setups}', 'pass': '0',
+                'stain_area_left_m2': float(part.areas.sum()),
+                'uncoverable': ','.join(str(int(i)) for i in unc),
+                'uncoverable_count': int(unc.size),
+                'uncoverable_area_m2': float(plan.uncoverable_area),
+                'setups': plan.n_setups, 'cost_s': float(plan.cost),
+                'solver': plan.solver, 'proved_optimal': plan.proved, 'gap': float(plan.gap),
+                'n_candidates': plan.n_candidates, 'n_rfc': plan.n_rfc,
+                'n_expansions': plan.n_expansions, 'plan_time_s': float(elapsed)})
+        self.pub_status.publish(conv.diagnostic_status('setup_planner', level, message,
+                                                       values))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SetupPlannerNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        if node is None:
+            rclpy.logging.get_logger('setup_planner').error(str(exc))
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,72 @@
+# Setup planner (paper §III-V): the configuration space of setups, the cost model, candidate
+# sampling and the search. One file, two readers:
+#   - the setup_planner node: `--ros-args --params-file config/planner.yaml` (nested keys become
+#     dotted parameter names: cost.setup_time, sampling.method, ...);
+#   - core code: load_config('planner.yaml').section('setup_planner.ros__parameters').
+# Units: metres, seconds, radians; names ending in _deg are degrees.
+setup_planner:
+  ros__parameters:
+    # Setups are part poses T_world_part = T_world_region Trans(x, y, z) Rz(alpha) Ry(beta)
+    # Rx(gamma) T_rest (cleaning_cell/core/setup_space.py). Default: the paper's x, y in
+    # [0, 1 m], alpha in [0, 2 pi), the region centred on the table between the two arms, the
+    # part frame 0.30 m above the table, upright. Axes may be added (z, beta, gamma).
+    space:
+      axes: ['x', 'y', 'alpha']        # quoted: ROS reads a bare y as a boolean
+      lo: [0.0, 0.0, 0.0]
+      hi: [1.0, 1.0, 6.283185307179586]
+      periodic: [false, false, true]
+      region_xyz: [-0.5, -0.5, 0.0]     # the region's corner in world
+      region_rpy: [0.0, 0.0, 0.0]
+      rest_xyz: [0.0, 0.0, 0.30]        # the part frame relative to the sampled point
+      rest_rpy: [0.0, 0.0, 0.0]
+
+    # Cost model (§III): T = q t_s + sum over setups and passes of (area / (w v) + t_r), where
+    # pass k of a setup sweeps its patches needing >= k passes; w = tip_diameter (cell.yaml
+    # tool.tip_diameter unless cost.tip_diameter is set) x (1 - overlap).
+    cost:
+      setup_time: 30.0                  # s, t_s: holder move + re-localisation
+      tool_speed: 0.02                  # m/s, sweep speed in contact
+      overlap: 0.2                      # fraction of the tip width shared by adjacent lines
+      reposition_time: 10.0             # s per pass: approach, retract, jumps between patches
+
+    # Candidate setups (§IV). method: fine_uniform | hierarchical | random.
+    # descent (Table I): none | C_XY | CA_XY | C_XY_A | CA_XY_A | C_XYA | CA_XYA
+    # (C = conservative scoring, CA = conservative then absolute; _A = then alpha alone;
+    # XYA = x, y and alpha together).
+    sampling:
+      method: hierarchical
+      fine_step: 0.05                   # m, fine grid step of translation axes (also the
+      fine_step_deg: 10.0               #   finest hierarchical level), and of rotation axes
+      coarse_counts: [3, 3, 4]          # first hierarchical grid, points per axis
+      refine_order: ['x', 'y', 'alpha'] # axes whose spacing is halved in turn
+      descent: CA_XY
+      descent_step: 0.05                # m per descent step along translation axes
+      descent_step_deg: 10.0            # deg per descent step along rotation axes
+      descent_max_iter: 100             # most steps per descent phase
+      random_seed: 0
+      random_max_samples: 200           # random sampling gives up after this many samples
+
+    # Setup planner (§V). solver: auto (MILP, then branch-and-bound unless the MILP proved the
+    # optimum; the cheaper plan wins) | milp | branch_and_bound.
+    search:
+      solver: auto
+      time_limit: 10.0                  # s, T_max of each solver
+      guiding: true                     # branch by cleaning rate (Alg. 2 step 5)
+      pruning: true                     # prune by the lower bound (Alg. 2 step 4)
+      forced_move: true                 # a patch only one setup reaches forces that setup
+      bound: strong                     # paper (t_s + min t_e) | strong (admissible, tighter)
+      branching: element                # all (the paper) | element (fewest-option patch)
+      confirm: exact                    # none | exact: re-check the plan by numerical IK
+      confirm_rounds: 3                 # most replans after the exact check drops a patch
+
+    # The holding arm must present the part: a setup whose flange pose (through cell.yaml
+    # grasp) has no IK solution on the holder reaches nothing.
+    holder:
+      check: true
+      ik_seeds: 4                       # random restarts of the holder pose IK
+
+    # Node only.
+    part: demo_bowl                     # parts.yaml part whose mesh the stain map refers to
+    part_folder: ''                     # or a prepared part folder (prepare_part output)
+    mesh_file: ''                       # or a mesh file (triangle index = patch id)
+    plan_on_stain: false                # plan whenever a new stain map arrives
