@@ -36,7 +36,7 @@ echo "setup_env: installing pinned dependencies into $venv (a few minutes the fi
 # (the machine's pip config names local mirrors that may be absent: hide pip's warnings on those)
 set +o pipefail
 "$venv/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt \
-  2>&1 | grep -v '^WARNING: Location .* is ignored'
+  2>&1 | { grep -v '^WARNING: Location .* is ignored' || true; }
 status=${PIPESTATUS[0]}
 set -o pipefail
 [ "$status" = 0 ] || die "pip could not install requirements.txt (is a package index reachable?)"
