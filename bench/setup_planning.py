@@ -248,23 +248,30 @@ def run_table_iii(case: Case, cost: CostModel, descents) -> dict:
 
 
 def run_table_iv(case: Case, cost: CostModel, descents, trials: int, opt: Run,
-                 target: np.ndarray) -> dict:
+                 target: np.ndarray, time_limit: float) -> dict:
+    """Likelihood that random sampling's candidates hold a plan as cheap as the fine-uniform
+    optimum T*. They are points of the fine grid, so none is cheaper: the question is whether
+    a plan costing at most T* exists, which branch-and-bound with the cutoff T* answers fast
+    (it finds one, or proves there is none)."""
     out = {}
+    cutoff = opt.cost * (1.0 + 1e-7)
     for d in descents:
-        hits_cost = hits_setups = 0
-        n_rfc, sizes, secs = [], [], []
+        hits = unknown = 0
+        n_rfc, n_cand, secs = [], [], []
         for k in range(trials):
             cands, t = timed_sampler(random_sampling, case.space, case.reach(), 1000 + k, 2000,
                                      d, DESCENT_STEPS, target, None, 100, case.fine_counts)
-            run = plan_run(case, cands, cost, 10.0, 'milp', t)
-            hits_cost += run.cost <= opt.cost * (1 + 1e-9)
-            hits_setups += run.setups <= opt.setups
+            t0 = time.perf_counter()
+            pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
+            r = branch_and_bound(pb, time_limit, cutoff=cutoff)
+            hits += bool(np.isfinite(r.cost))
+            unknown += not np.isfinite(r.cost) and not r.proved
             n_rfc.append(cands.n_rfc)
-            sizes.append(run.setups)
-            secs.append(t + run.build_s + run.solve_s)
-        out[d] = {'p_cost': hits_cost / trials, 'p_setups': hits_setups / trials,
-                  'n_rfc': statistics.median(n_rfc), 'setups': statistics.median(sizes),
-                  'secs': statistics.median(secs), 'trials': trials}
+            n_cand.append(len(cands))
+            secs.append(t + time.perf_counter() - t0)
+        out[d] = {'p': hits / trials, 'unknown': unknown, 'n_rfc': statistics.median(n_rfc),
+                  'n_cand': statistics.median(n_cand), 'secs': statistics.median(secs),
+                  'trials': trials}
     return out
 
 
@@ -359,8 +366,10 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
             f'{trials} trials', '',
             'Random setups are drawn from the fine grid\'s points and descents step by its '
             'spacing, so every reachability result is a lookup of the Table II grid (the '
-            'paper samples continuously). "optimum" = the fine-uniform optimal cost; in '
-            'brackets the likelihood of its number of setups (the paper\'s criterion).', '']
+            'paper samples continuously). A trial reaches the optimum when its candidates hold '
+            'a plan costing the fine-uniform optimum T* (branch-and-bound with cutoff T* finds '
+            'one or proves none exists; "undecided" = neither within the time bound, counted '
+            'as a miss).', '']
     rows = []
     for r in robots:
         for sfc in SURFACES:
@@ -369,11 +378,12 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
                 continue
             for d, v in res['iv'].items():
                 paper = PAPER_IV.get(d, {}).get(sfc)
-                rows.append([r, sfc, d, f'{v["p_cost"]:.2f} ({v["p_setups"]:.2f})',
-                             '-' if paper is None else f'{paper:.2f}', f'{v["n_rfc"]:.0f}',
-                             f'{v["setups"]:.0f}', fmt_s(v['secs'])])
-    out.append(markdown_table(['robot', 'surface', 'descent', 'P(optimum) (P(setups))',
-                               'paper', 'median n_rfc', 'median setups', 'median s'], rows))
+                rows.append([r, sfc, d, f'{v["p"]:.2f}',
+                             '-' if paper is None else f'{paper:.2f}', f'{v["unknown"]}',
+                             f'{v["n_rfc"]:.0f}', f'{v["n_cand"]:.0f}', fmt_s(v['secs'])])
+    out.append(markdown_table(['robot', 'surface', 'descent', 'P(optimum)', 'paper',
+                               'undecided', 'median n_rfc', 'median candidates',
+                               'median s'], rows))
     # Table V
     out += ['', '### Table V: node expansions, heuristics on/off', '',
             'On the 36-setup coarse grid (the paper: the sine with 36 uniform samples, 12 '
@@ -436,7 +446,8 @@ def main(argv=None) -> int:
             res['ii'] = run_table_ii(case, cost, 20.0 if a.quick else 60.0)
             res['iii'] = run_table_iii(case, cost, descents_iii)
             target = res['ii']['candidates'].covered
-            res['iv'] = run_table_iv(case, cost, descents_iv, trials, res['ii']['milp'], target)
+            res['iv'] = run_table_iv(case, cost, descents_iv, trials, res['ii']['milp'], target,
+                                     5.0 if a.quick else 20.0)
             if sfc != 'schwefel':
                 res['v'] = run_table_v(case, cost, 10_000 if a.quick else 50_000,
                                        2.0 if a.quick else 8.0)

@@ -175,7 +175,8 @@ def sample_candidates(space: SetupSpace, reach: ReachFn | CountingReach,
 
 def solve(pb: CoverProblem, settings: PlannerSettings) -> tuple[SearchResult, dict]:
     """Plan ``pb`` with ``settings.solver``; 'auto' runs the MILP and, unless it proved the
-    optimum, branch-and-bound too, and keeps the cheaper plan (the MILP on ties).
+    optimum, branch-and-bound too (each within ``settings.time_limit``), and keeps the cheaper
+    plan (the MILP on ties). Both search lazily over growing element sets (exact).
 
     Returns:
         (the chosen result, {solver name: result} of every solver run).
@@ -188,7 +189,7 @@ def solve(pb: CoverProblem, settings: PlannerSettings) -> tuple[SearchResult, di
         runs['branch_and_bound'] = branch_and_bound(
             pb, settings.time_limit, guiding=settings.guiding, pruning=settings.pruning,
             forced_move=settings.forced_move, bound=settings.bound,
-            branching=settings.branching)
+            branching=settings.branching, lazy_rows=True)
     best = min(runs.values(), key=lambda r: (r.cost, r.solver != 'milp'))
     lb = max(r.lower_bound for r in runs.values())
     if any(r.proved for r in runs.values()):
@@ -209,8 +210,8 @@ class SetupPlan:
         passes: (q,) passes each setup performs.
         assignment: (P,) setup position (0..q-1) cleaning each patch; -1 for a clean patch and
             for an uncoverable one.
-        cost: T, s (inf when nothing coverable was left uncovered... see ``complete``);
-            setup_time, contact_time, reposition_time: its parts, s.
+        cost: T, s, of the reachable patches (inf only if the solver found no plan in its
+            time bound); setup_time, contact_time, reposition_time: its parts, s.
         solver, proved, gap, lower_bound, status: of the chosen solver; solve_time: s of all
             solver runs; n_expansions: branch-and-bound nodes (0 if it did not run).
         uncoverable: (k,) patch positions (into the caller's arrays) needing passes that no

@@ -129,16 +129,7 @@ class _Search:
         self.ind_order = np.lexsort((-self.min_cost, self.counts)) if R.size \
             else np.zeros(0, np.int64)
         self.elem_opts = [np.flatnonzero(self.rcoverT[e]) for e in range(R.size)]
-        # Lagrangian bound: options grouped by pose (at most one option of a pose is used)
-        self.by_pose = np.argsort(self.pose_of, kind='stable')
-        starts = np.flatnonzero(np.r_[True, np.diff(self.pose_of[self.by_pose]) != 0]) \
-            if V else np.zeros(0, np.int64)
-        self.pose_starts = starts
-        self.sp_reqT = self.sp_req.T.tocsr()                                # (R, V)
-        self.u = np.zeros(R.size)                  # multipliers, warm-started node to node
-        self.lagrange_iters = 12
         self.best_cost = cutoff        # only plans cheaper than the cutoff are wanted
-        self._curr_cost = 0.0
         self.cutoff = cutoff
         self.best: list[int] = []
         self.found = False
@@ -181,50 +172,7 @@ class _Search:
             if y > 0.0:
                 slack[opts] -= y
                 lb_dual += y
-        lb = max(lb_count, lb_dual)
-        if self.lagrange_iters and math.isfinite(self.best_cost):
-            lb = max(lb, self._lagrangian(lb))
-        return self.contact_rem + lb
-
-    def _lagrangian(self, lb_start: float) -> float:
-        """Best Lagrangian bound found by a few subgradient steps from the current multipliers
-        (cover rows relaxed, one option per pose kept); any multipliers give a valid bound."""
-        target = self.best_cost - self._curr_cost - self.contact_rem   # fixed cost still allowed
-        if not target > lb_start:
-            return lb_start
-        pr = self.Pr.astype(np.float64)
-        u = self.u * pr
-        if not u.any():
-            u = pr * (target / max(self.n_rem, 1))
-        best = 0.0
-        lam = 1.0
-        avail = self.avail
-        for _ in range(self.lagrange_iters):
-            red = self.cost - self.sp_req @ u                     # reduced cost of each option
-            red_a = np.where(avail, red, np.inf)[self.by_pose]
-            pose_min = np.minimum.reduceat(red_a, self.pose_starts)
-            val = float(u.sum() + np.minimum(pose_min, 0.0).sum())
-            if val > best:
-                best = val
-                if best >= target:
-                    break
-            # subgradient: 1 - times each remaining element is covered by the chosen options
-            chosen = np.zeros(self.cost.size)
-            neg = np.flatnonzero(pose_min < 0.0)
-            if neg.size:
-                # the cheapest option of each pose with a negative one
-                seg_end = np.r_[self.pose_starts[1:], red_a.size]
-                for k in neg.tolist():
-                    a, b = self.pose_starts[k], seg_end[k]
-                    chosen[self.by_pose[a + int(np.argmin(red_a[a:b]))]] = 1.0
-            g = (1.0 - self.sp_reqT @ chosen) * pr
-            norm = float(g @ g)
-            if norm == 0.0:
-                break
-            u = np.maximum(0.0, u + lam * (target - val) / norm * g)
-            lam *= 0.9
-        self.u = u
-        return best
+        return self.contact_rem + max(lb_count, lb_dual)
 
     def remaining(self, opts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(area m^2, contact s) each option in ``opts`` would clean of what remains."""
@@ -283,7 +231,6 @@ class _Search:
                 self.t_best = time.perf_counter() - self.t0
             return
         if self.pruning and (self.found or math.isfinite(self.cutoff)):   # step 4
-            self._curr_cost = curr_cost
             if curr_cost + self.lower_bound() >= self.best_cost - 1e-9 * abs(self.best_cost):
                 return
         rem = np.flatnonzero(self.Pr)                                 # step 5
