@@ -62,7 +62,9 @@ PLACEMENT = {
     'iiwa': {'region_xyz': (0.0, -0.5, 0.0), 'rest_z': -0.2},
 }
 FINE_STEPS = (0.05, 0.05, math.radians(10.0))     # Table II resolution: 50 mm, 50 mm, 10 deg
-COARSE = (3, 3, 4)                                # first hierarchical grid: 36 setups
+COARSE = (3, 3, 6)                                # first hierarchical grid: 54 setups
+PAPER_COARSE = (3, 3, 4)                          # the paper's 36 (Table III, 'none' row)
+KEEPS = ('refined', 'visited')                    # the paper's candidates, and ours
 DESCENT_STEPS = FINE_STEPS                        # descent steps = the fine lattice spacing
 
 PAPER_II = {'sine': (4, 36), 'schwefel': (1, 1), 'concave_bowl': (5, 531),
@@ -239,39 +241,54 @@ def run_table_ii(case: Case, cost: CostModel, bb_limit: float) -> dict:
 
 
 def run_table_iii(case: Case, cost: CostModel, descents) -> dict:
+    """{(coarse grid, descent, keep): Run}: every descent on our coarse grid, and CA_XY on the
+    paper's, each keeping the refined setups only (the paper) or every setup visited."""
     out = {}
-    for d in descents:
-        cands, t = timed_sampler(hierarchical, case.space, case.reach(), COARSE,
-                                 case.fine_counts, d, DESCENT_STEPS)
-        out[d] = plan_run(case, cands, cost, 30.0, 'milp', t)
+    runs = [(COARSE, d) for d in descents] + [(PAPER_COARSE, 'CA_XY')]
+    for coarse, d in runs:
+        for keep in KEEPS:
+            cands, t = timed_sampler(hierarchical, case.space, case.reach(), coarse,
+                                     case.fine_counts, d, DESCENT_STEPS,
+                                     max_rfc=int(np.prod(case.fine_counts)), keep=keep)
+            out[(coarse, d, keep)] = plan_run(case, cands, cost, 60.0, 'milp', t)
     return out
 
 
 def run_table_iv(case: Case, cost: CostModel, descents, trials: int, opt: Run,
-                 target: np.ndarray, time_limit: float) -> dict:
+                 target: np.ndarray, time_limit: float, budget: float = math.inf) -> dict:
     """Likelihood that random sampling's candidates hold a plan as cheap as the fine-uniform
-    optimum T*. They are points of the fine grid, so none is cheaper: the question is whether
-    a plan costing at most T* exists, which branch-and-bound with the cutoff T* answers fast
-    (it finds one, or proves there is none)."""
+    optimum T* (they are points of the fine grid, so none is cheaper), each trial planned by
+    the exact solver: a hit when its plan costs T*; undecided when it neither reached T* nor
+    proved its optimum within the time bound. Trials of one (descent, keep) stop once
+    ``budget`` s are spent (the number done is reported)."""
     out = {}
-    cutoff = opt.cost * (1.0 + 1e-7)
     for d in descents:
-        hits = unknown = 0
-        n_rfc, n_cand, secs = [], [], []
-        for k in range(trials):
-            cands, t = timed_sampler(random_sampling, case.space, case.reach(), 1000 + k, 2000,
-                                     d, DESCENT_STEPS, target, None, 100, case.fine_counts)
-            t0 = time.perf_counter()
-            pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
-            r = branch_and_bound(pb, time_limit, cutoff=cutoff)
-            hits += bool(np.isfinite(r.cost))
-            unknown += not np.isfinite(r.cost) and not r.proved
-            n_rfc.append(cands.n_rfc)
-            n_cand.append(len(cands))
-            secs.append(t + time.perf_counter() - t0)
-        out[d] = {'p': hits / trials, 'unknown': unknown, 'n_rfc': statistics.median(n_rfc),
-                  'n_cand': statistics.median(n_cand), 'secs': statistics.median(secs),
-                  'trials': trials}
+        for keep in KEEPS:
+            hits = unknown = 0
+            n_rfc, n_cand, secs, solve = [], [], [], []
+            t_start = time.perf_counter()
+            for k in range(trials):
+                if time.perf_counter() - t_start > budget:
+                    break
+                cands, t = timed_sampler(random_sampling, case.space, case.reach(), 1000 + k,
+                                         2000, d, DESCENT_STEPS, target, None, 100,
+                                         case.fine_counts, keep=keep)
+                t0 = time.perf_counter()
+                pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
+                r = solve_milp(pb, time_limit)
+                hit = r.cost <= opt.cost * (1.0 + 1e-9)
+                hits += hit
+                unknown += not hit and not r.proved
+                n_rfc.append(cands.n_rfc)
+                n_cand.append(len(cands))
+                solve.append(r.time)
+                secs.append(t + time.perf_counter() - t0)
+            done = len(secs)
+            out[(d, keep)] = {'p': hits / max(done, 1), 'unknown': unknown,
+                              'n_rfc': statistics.median(n_rfc),
+                              'n_cand': statistics.median(n_cand),
+                              'secs': statistics.median(secs),
+                              'solve': statistics.median(solve), 'trials': done}
     return out
 
 
@@ -282,10 +299,11 @@ def run_table_v(case: Case, cost: CostModel, max_exp: int, time_limit: float) ->
     """Node expansions on the 36-setup coarse grid (the paper's Table V instance size), for the
     paper's search (branching on every setup, its bound) and ours (element branching, strong
     bound), each with the two heuristics on and off."""
-    cands = fine_uniform(case.space, case.reach(), list(COARSE))
+    cands = fine_uniform(case.space, case.reach(), list(PAPER_COARSE))
     pb = build_cover_problem(cands.cover, case.areas, case.passes, cost)
     exact = solve_milp(pb, 30.0)
-    out = {'n_candidates': len(cands), 'optimum': exact.cost, 'setups': len(exact.options)}
+    out = {'n_candidates': len(cands), 'optimum': exact.cost, 'setups': len(exact.options),
+           'milp_s': exact.time, 'milp_proved': exact.proved}
     for mode, kw in (('paper', {'bound': 'paper', 'branching': 'all'}),
                      ('paper+strong', {'bound': 'strong', 'branching': 'all'}),
                      ('ours', {'bound': 'strong', 'branching': 'element'})):
@@ -342,8 +360,14 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
             '21 x 21 x 37 setups (alpha = 0 and 360 deg both); here alpha is periodic: '
             '21 x 21 x 36.', '']
     # Table III
-    out += ['### Table III: hierarchical uniform sampling (36 coarse setups, spacing halved '
-            'along x, y, alpha in turn)', '']
+    out += ['### Table III: hierarchical uniform sampling', '',
+            'Coarse grid 3 x 3 x 6 (alpha every 60 deg; the paper\'s 36 = 3 x 3 x 4 is the last '
+            'row of each case), spacing halved along x, y, alpha in turn; descent steps 50 mm / '
+            '10 deg. A run stops when its candidates cover every stained patch, at the finest '
+            'grid, or after as many calls as the fine grid (15876). Candidates: "refined" = the '
+            'setups the descents end at (the paper); "visited" = every setup the run evaluated '
+            '(ours: the same calls). Cells: setups in the plan, n_rfc; * = the plan costs the '
+            'fine-uniform optimum T*.', '']
     rows = []
     for r in robots:
         for sfc in SURFACES:
@@ -351,39 +375,52 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
             if not res or 'iii' not in res:
                 continue
             fine = res['ii']['milp']
-            for d, run in res['iii'].items():
+            keys = list(dict.fromkeys(k[:2] for k in res['iii']))      # run order
+            for coarse, d in keys:
+                cells = []
+                for keep in KEEPS:
+                    run = res['iii'][(coarse, d, keep)]
+                    star = '*' if run.cost <= fine.cost * (1 + 1e-9) else ''
+                    cells += [f'{run.setups}{star}', f'{run.n_rfc}',
+                              f'{fine.n_rfc / max(run.n_rfc, 1):.0f}x',
+                              fmt_s(run.sample_s + run.reach_s), fmt_s(run.solve_s)]
                 ps, pn = PAPER_III[d][sfc]
-                ratio = fine.n_rfc / max(run.n_rfc, 1)
-                rows.append([r, sfc, d, f'{run.setups} ({ps})', f'{run.n_rfc} ({pn})',
-                             f'{ratio:.0f}x', 'yes' if run.cost <= fine.cost * (1 + 1e-9)
-                             else f'no (+{run.cost - fine.cost:.0f} s)',
-                             fmt_s(run.reach_s), fmt_s(run.solve_s)])
+                grid = ' x '.join(map(str, coarse))
+                rows.append([r, sfc, fine.setups, grid, d, f'{ps} / {pn}'] + cells)
     out.append(markdown_table(
-        ['robot', 'surface', 'descent', 'setups (paper)', 'n_rfc (paper)',
-         'fewer calls than fine', 'fine optimum reached', 'reach s', 'MILP s'], rows))
+        ['robot', 'surface', 'fine setups', 'coarse', 'descent', 'paper setups / n_rfc',
+         'refined: setups', 'n_rfc', 'fewer calls', 'sample s', 'MILP s',
+         'visited: setups', 'n_rfc', 'fewer calls', 'sample s', 'MILP s'], rows))
     # Table IV
     out += ['', f'### Table IV: random sampling, likelihood of the fine-uniform optimum over '
             f'{trials} trials', '',
-            'Random setups are drawn from the fine grid\'s points and descents step by its '
-            'spacing, so every reachability result is a lookup of the Table II grid (the '
-            'paper samples continuously). A trial reaches the optimum when its candidates hold '
-            'a plan costing the fine-uniform optimum T* (branch-and-bound with cutoff T* finds '
-            'one or proves none exists; "undecided" = neither within the time bound, counted '
-            'as a miss).', '']
+            'Random setups are drawn from the fine grid\'s points (seeds 1000..) and descents '
+            'step by its spacing, so every reachability result is a lookup of the Table II grid '
+            '(the paper samples continuously). Each trial is planned by the exact solver; a '
+            'trial reaches the optimum when its plan costs T*; "undecided" = neither that nor a '
+            'proved optimum within the time bound (counted as a miss). Each (descent, '
+            'candidates) cell stops after its time budget; fewer trials are then noted.', '']
     rows = []
     for r in robots:
         for sfc in SURFACES:
             res = results[r].get(sfc)
             if not res or 'iv' not in res:
                 continue
-            for d, v in res['iv'].items():
+            for d in sorted({k[0] for k in res['iv']}, key=list(PAPER_IV).index):
                 paper = PAPER_IV.get(d, {}).get(sfc)
-                rows.append([r, sfc, d, f'{v["p"]:.2f}',
-                             '-' if paper is None else f'{paper:.2f}', f'{v["unknown"]}',
-                             f'{v["n_rfc"]:.0f}', f'{v["n_cand"]:.0f}', fmt_s(v['secs'])])
-    out.append(markdown_table(['robot', 'surface', 'descent', 'P(optimum)', 'paper',
-                               'undecided', 'median n_rfc', 'median candidates',
-                               'median s'], rows))
+                cells = []
+                for keep in KEEPS:
+                    v = res['iv'][(d, keep)]
+                    cells += [f'{v["p"]:.2f}' + ('' if v['trials'] == trials
+                                                 else f' ({v["trials"]} trials)'),
+                              f'{v["unknown"]}', f'{v["n_rfc"]:.0f}',
+                              f'{v["n_cand"]:.0f}', fmt_s(v['solve']), fmt_s(v['secs'])]
+                rows.append([r, sfc, d, '-' if paper is None else f'{paper:.2f}'] + cells)
+    out.append(markdown_table(['robot', 'surface', 'descent', 'paper',
+                               'refined: P(opt)', 'undecided', 'median n_rfc', 'candidates',
+                               'MILP s', 'trial s',
+                               'visited: P(opt)', 'undecided', 'median n_rfc', 'candidates',
+                               'MILP s', 'trial s'], rows))
     # Table V
     out += ['', '### Table V: node expansions, heuristics on/off', '',
             'On the 36-setup coarse grid (the paper: the sine with 36 uniform samples, 12 '
@@ -411,11 +448,66 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
                     cells.append(txt)
                 paper = PAPER_V[(g, p)].get(sfc)
                 rows.append([r, sfc, f'{v["n_candidates"]} / {v["setups"]}',
+                             fmt_s(v['milp_s']) + ('' if v['milp_proved'] else ' (not proved)'),
                              'on' if g else 'off', 'on' if p else 'off',
                              '-' if paper is None else str(paper)] + cells)
-    out.append(markdown_table(['robot', 'surface', 'non-dominated / setups', 'guiding',
-                               'pruning', 'paper', 'paper search', '+strong', 'ours'], rows))
+    out.append(markdown_table(['robot', 'surface', 'non-dominated / setups', 'MILP s',
+                               'guiding', 'pruning', 'paper', 'paper search', '+strong',
+                               'ours'], rows))
+    out += ['', '### Against the issue\'s targets', ''] + criteria(results) + ['']
+    out += ['### Why the figures differ from the paper\'s', '', WHY]
     return '\n'.join(out)
+
+
+WHY = (
+    'The paper gives neither the robot placement nor the stains, so the instances differ: '
+    'here each surface carries three seeded blobs (config/parts.yaml) and every mesh '
+    'triangle is a patch (4200-4800 patches, nearly every one its own element), while the '
+    'paper\'s patch count is not stated. With our placement most parts are cleanable in one or '
+    'two setups, where the paper needed up to five; the Puma hyperboloid (the part is 1.2 m '
+    'across, the Puma reaches 0.86 m from its shoulder) is the hard case with six. Fewer '
+    'setups in the optimum mean fewer non-dominated setups are needed, so our counts in Table '
+    'II are those of a much larger and finer-grained patch set (thousands of distinct cover '
+    'sets), not comparable one to one. n_rfc of the fine grid is 21 x 21 x 36 = 15876 here '
+    '(alpha periodic), 16317 = 21 x 21 x 37 in the paper. Table III: the paper\'s "refined" '
+    'hierarchy misses the optimum on some cases here because a descent walks away from its '
+    'start (the start may be the setup the optimum needs); keeping every visited setup costs no '
+    'call and recovers it. The 60 deg coarse alpha keeps the first two levels on the 10 deg '
+    'lattice of the fine grid; the paper\'s 90 deg reaches only 45 and 22.5 deg steps. Table '
+    'IV: random setups are drawn from the fine grid here, so likelihoods are those of '
+    'recovering a plan of the grid\'s optimum cost, and our stains need fewer setups, which '
+    'makes a hit likelier. Table V: the paper\'s bound (t_s + min t_e) leaves out the contact '
+    'time of every other remaining setup; with contact time the bulk of T it prunes little, '
+    'and the element branching + strong bound cut the expansions by orders of magnitude.')
+
+
+def criteria(results: dict) -> list[str]:
+    """The issue's "done when" lines, each with the measured figures and yes / no."""
+    lines = []
+    for r in [x for x in ROBOTS if x in results]:
+        for sfc in SURFACES:
+            res = results[r].get(sfc)
+            if not res:
+                continue
+            m, bb = res['ii']['milp'], res['ii']['bb']
+            ok1 = m.proved and m.solve_s <= 10.0
+            ok2 = abs(bb.cost - m.cost) <= 1e-6 * m.cost
+            line = (f'- {r} {sfc}: MILP proves the fine-uniform optimum (gap 0) within 10 s: '
+                    f'{"yes" if ok1 else "no"} ({fmt_s(m.solve_s)} s, '
+                    f'{"proved" if m.proved else "not proved"}); B&B, T_max 60 s, same cost: '
+                    f'{"yes" if ok2 else "no"} ({bb.cost:.1f} vs {m.cost:.1f} s, '
+                    f'{fmt_s(bb.time)} s)')
+            if 'iii' in res:
+                for keep in KEEPS:
+                    h = res['iii'][(COARSE, 'CA_XY', keep)]
+                    ratio = m.n_rfc / max(h.n_rfc, 1)
+                    ok3 = h.setups == m.setups and ratio >= 10
+                    line += (f'; hierarchical CA_XY ({keep}) {h.setups} setups (fine {m.setups}) '
+                             f'with {ratio:.1f}x fewer calls: {"yes" if ok3 else "no"}')
+            if 'v' in res:
+                line += '; node expansions for all four heuristic settings: yes'
+            lines.append(line)
+    return lines
 
 
 def main(argv=None) -> int:
@@ -424,6 +516,8 @@ def main(argv=None) -> int:
     ap.add_argument('--collect', action='store_true', help='only fill the reach cache')
     ap.add_argument('--robots', default=','.join(ROBOTS))
     ap.add_argument('--surfaces', default=','.join(SURFACES))
+    ap.add_argument('--iv-budget', type=float, default=120.0,
+                    help='s of Table IV trials per (case, descent, candidates)')
     ap.add_argument('--no-write', action='store_true', help='print, do not write BENCHMARKS.md')
     a = ap.parse_args(argv)
     robots, surfaces = a.robots.split(','), a.surfaces.split(',')
@@ -447,16 +541,16 @@ def main(argv=None) -> int:
             res['iii'] = run_table_iii(case, cost, descents_iii)
             target = res['ii']['candidates'].covered
             res['iv'] = run_table_iv(case, cost, descents_iv, trials, res['ii']['milp'], target,
-                                     5.0 if a.quick else 20.0)
-            if sfc != 'schwefel':
-                res['v'] = run_table_v(case, cost, 10_000 if a.quick else 50_000,
+                                     5.0 if a.quick else 10.0, a.iv_budget)
+            res['v'] = run_table_v(case, cost, 10_000 if a.quick else 50_000,
                                        2.0 if a.quick else 8.0)
             case.store.save()
             m = res['ii']['milp']
+            h = res['iii'][(COARSE, 'CA_XY', 'visited')]
             print(f'{r:8s} {sfc:13s} {time.perf_counter() - t0:6.1f} s: fine {m.setups} setups '
                   f'T {m.cost:.0f} ({"proved" if m.proved else "not proved"}, MILP '
-                  f'{m.solve_s:.1f} s); hierarchical CA_XY {res["iii"]["CA_XY"].setups} setups '
-                  f'n_rfc {res["iii"]["CA_XY"].n_rfc}', flush=True)
+                  f'{m.solve_s:.1f} s); hierarchical CA_XY/visited {h.setups} setups '
+                  f'n_rfc {h.n_rfc}', flush=True)
     body = report(results, a.quick, trials, time.perf_counter() - t_start)
     if a.no_write:
         print(body)

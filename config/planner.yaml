@@ -37,12 +37,16 @@ setup_planner:
       method: hierarchical
       fine_step: 0.05                   # m, fine grid step of translation axes (also the
       fine_step_deg: 10.0               #   finest hierarchical level), and of rotation axes
-      coarse_counts: [3, 3, 4]          # first hierarchical grid, points per axis
+      coarse_counts: [3, 3, 6]          # first hierarchical grid, points per axis (alpha
+                                        #   every 60 deg: on the 10 deg lattice, see README)
       refine_order: ['x', 'y', 'alpha'] # axes whose spacing is halved in turn
       descent: CA_XY
       descent_step: 0.05                # m per descent step along translation axes
       descent_step_deg: 10.0            # deg per descent step along rotation axes
       descent_max_iter: 100             # most steps per descent phase
+      max_rfc: 20000                    # hierarchical sampling stops after this many calls
+      keep: visited                     # refined (the paper: descent end points) | visited
+                                        #   (every setup evaluated; same calls, see README)
       random_seed: 0
       random_max_samples: 200           # random sampling gives up after this many samples
 

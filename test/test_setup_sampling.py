@@ -250,3 +250,50 @@ def test_random_sampling_is_seeded_and_covers_the_target():
     assert_array_equal(a.samples, b.samples) and a.n_rfc == b.n_rfc
     c = random_sampling(space, reach, seed=5, max_samples=3, descent='none', target=target)
     assert c.n_rfc == 3
+
+
+def test_hierarchical_stops_when_the_call_budget_is_spent():
+    pts, facing = toy(11, 80)
+    space = default_space()
+    base = disc_reach(pts, 0.2, 40, facing)
+    reach = lambda s: base(s) & (np.arange(80) != 3)   # noqa: E731  never covers patch 3
+    h = hierarchical(space, reach, [3, 3, 4], [21, 21, 36], 'C_XY', STEPS, max_rfc=150)
+    # the budget is checked after each refined setup: at most one descent beyond it
+    assert 150 <= h.n_rfc < 150 + 4 * 100
+    unlimited = hierarchical(space, reach, [3, 3, 4], [9, 9, 16], 'C_XY', STEPS)
+    assert unlimited.n_rfc > h.n_rfc
+
+
+
+@pytest.mark.parametrize('sampler', ['hierarchical', 'random'])
+def test_keep_visited_spends_the_same_calls_and_keeps_every_non_dominated_visit(sampler):
+    pts, facing = toy(4, 200)
+    space = default_space()
+    base = disc_reach(pts, 0.25, 50, facing)
+
+    def run(keep):
+        reach = CountingReach(space, base)
+        if sampler == 'hierarchical':
+            c = hierarchical(space, reach, [3, 3, 4], [9, 9, 16], 'CA_XY', STEPS, keep=keep)
+        else:
+            c = random_sampling(space, reach, 7, 20, 'CA_XY', STEPS, keep=keep)
+        return c, reach
+
+    refined, r1 = run('refined')
+    visited, r2 = run('visited')
+    assert refined.n_rfc == r1.n_rfc and visited.n_rfc == r2.n_rfc
+    # every visited setup is a candidate or dominated by one
+    samples, covers = r2.evaluated()
+    assert len(samples) == visited.n_rfc
+    C = np.asarray(covers)
+    for c in C[C.any(axis=1)]:
+        assert (visited.cover[:, c].all(axis=1)).any()
+    # no candidate dominates another, and the union is that of everything visited
+    for i, ci in enumerate(visited.cover):
+        others = np.delete(visited.cover, i, axis=0)
+        assert not (others[:, ci].all(axis=1)).any()
+    assert_array_equal(visited.covered, C.any(axis=0))
+    # the refined end points are among the visited, so 'visited' covers at least as much
+    assert not np.any(refined.covered & ~visited.covered)
+    with pytest.raises(ValueError, match="keep='all' unknown"):
+        hierarchical(space, base, [3, 3, 4], [9, 9, 16], 'CA_XY', STEPS, keep='all')

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cleaning_cell.core.cost_model import CostModel, build_cover_problem, sequence_time
-from cleaning_cell.core.setup_search import _Search, branch_and_bound, row_generation
+from cleaning_cell.core.setup_search import _cost_step, _Search, branch_and_bound, row_generation
 
 COST = CostModel(setup_time=20.0, tool_width=0.02, tool_speed=0.05, reposition_time=15.0)
 SETTINGS = [dict(bound=b, branching=br, guiding=g, pruning=p, forced_move=f)
@@ -122,7 +122,8 @@ def test_row_generation_stops_when_the_time_is_spent():
     pb = build_cover_problem(cover, areas, passes, COST)
 
     def never(sub, left):
-        return branch_and_bound(sub, left, max_expansions=0)
+        # the paper's bound: the strong one's root heuristics could prove the optimum at once
+        return branch_and_bound(sub, left, max_expansions=0, bound='paper')
     r = row_generation(pb, never, 5.0, 'test')
     assert not r.proved
 
@@ -137,3 +138,52 @@ def test_empty_problem_and_bad_arguments():
         branch_and_bound(pb, 1.0, branching='best')
     with pytest.raises(ValueError, match='time_limit'):
         branch_and_bound(pb, 0.0)
+
+
+def test_floor_stops_the_search_at_an_optimal_plan():
+    rng = np.random.default_rng(7)
+    fewer = 0
+    for _ in range(15):
+        cover, areas, passes = random_instance(rng, 7, 30)
+        pb = build_cover_problem(cover, areas, passes, COST)
+        plain = branch_and_bound(pb, 10.0)
+        floor = plain.cost - pb.contact_total              # the optimum's option costs
+        r = branch_and_bound(pb, 10.0, floor=floor)
+        assert r.proved and r.cost == pytest.approx(plain.cost, rel=1e-12)
+        assert r.n_expansions <= plain.n_expansions
+        fewer += r.n_expansions < plain.n_expansions
+        # a floor below the optimum changes nothing but the work
+        low = branch_and_bound(pb, 10.0, floor=floor - 1.0)
+        assert low.proved and low.cost == pytest.approx(plain.cost, rel=1e-12)
+    assert fewer > 0
+
+
+def test_incumbents_and_lagrangian_bound_keep_the_search_exact():
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        cover, areas, passes = random_instance(rng, 6, 16)
+        want = brute_force(cover, areas, passes)
+        pb = build_cover_problem(cover, areas, passes, COST)
+        if pb.n_elements == 0:
+            continue
+        s = _Search(pb, 10.0, True, True, True, 'strong', 'element', None)
+        s.set_multipliers(math.inf)
+        assert s.u is not None and (s.u >= 0).all()
+        assert s.lower_bound() <= want + 1e-9                    # admissible at the root
+        # a bad start (every option: poses repeated) is repaired or ignored, never trusted
+        r = branch_and_bound(pb, 10.0, incumbent=list(range(pb.n_options)))
+        assert r.proved and r.cost == pytest.approx(want, rel=1e-12)
+        assert pb.plan_cost(r.options) == pytest.approx(want, rel=1e-12)
+        poses = pb.option_pose[r.options]
+        assert np.unique(poses).size == poses.size
+
+
+def test_cost_step():
+    assert _cost_step(np.array([40.0, 50.0, 60.0])) == pytest.approx(10.0)
+    assert _cost_step(np.array([35.0, 50.0, 65.0])) == pytest.approx(5.0)
+    assert _cost_step(np.array([0.25, 0.5])) == pytest.approx(0.25)
+    step = _cost_step(np.array([math.pi, 1.0]))          # any step found must be valid
+    if step:
+        q = np.array([math.pi, 1.0]) / step
+        assert np.allclose(q, np.rint(q), rtol=1e-9)
+    assert _cost_step(np.array([])) == 0.0

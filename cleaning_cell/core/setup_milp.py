@@ -22,17 +22,21 @@ from cleaning_cell.core.setup_search import SearchResult, relative_gap, row_gene
 
 
 def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 0.0,
-               presolve: bool = True, lazy_rows: bool = True) -> SearchResult:
+               presolve: bool = True, lazy_rows: bool = True,
+               floor: float = -math.inf) -> SearchResult:
     """The optimal plan of ``pb`` (or the best within ``time_limit`` s, with its gap).
 
     Args:
         lazy_rows: solve MILPs over growing element sets (setup_search.row_generation) until
             the plan covers everything: exact, and much smaller MILPs than the whole problem.
+        floor: s, a known lower bound of the option costs of every plan (the optimum of a
+            restriction of ``pb``), added as the row ``sum c_v x_v >= floor``: HiGHS stops as
+            soon as it finds a plan that cheap, and starts its bound there.
     """
     if lazy_rows:
-        def once(sub: CoverProblem, left: float) -> SearchResult:
-            return solve_milp(sub, left, mip_rel_gap, presolve, lazy_rows=False)
-        return row_generation(pb, once, time_limit, 'milp')
+        def once(sub: CoverProblem, left: float, floor: float = -math.inf) -> SearchResult:
+            return solve_milp(sub, left, mip_rel_gap, presolve, lazy_rows=False, floor=floor)
+        return row_generation(pb, once, time_limit, 'milp', pass_floor=True)
     if not time_limit > 0:
         raise ValueError(f'time_limit must be > 0 s, got {time_limit!r}')
     if not 0.0 <= mip_rel_gap < 1.0:
@@ -54,6 +58,10 @@ def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 
     multi = np.bincount(pose_idx.reshape(-1)) > 1
     if multi.any():
         constraints.append(LinearConstraint(A_pose[multi], lb=-np.inf, ub=1.0))
+    if math.isfinite(floor) and floor > 0:
+        # the tolerance keeps a plan costing exactly ``floor`` feasible
+        constraints.append(LinearConstraint(pb.option_cost[None, :], lb=floor - 1e-6,
+                                            ub=np.inf))
     res = milp(c=pb.option_cost, integrality=np.ones(V), bounds=Bounds(0.0, 1.0),
                constraints=constraints,
                options={'time_limit': float(time_limit), 'mip_rel_gap': float(mip_rel_gap),

@@ -25,6 +25,7 @@ from cleaning_cell.core.cost_model import (
 from cleaning_cell.core.setup_milp import solve_milp
 from cleaning_cell.core.setup_sampling import (
     DESCENT_VARIANTS,
+    KEEP_MODES,
     SAMPLERS,
     Candidates,
     CountingReach,
@@ -61,12 +62,14 @@ class PlannerSettings:
     sampler: str = 'hierarchical'
     fine_step: float = 0.05
     fine_step_angle: float = math.radians(10.0)
-    coarse_counts: tuple[int, ...] = (3, 3, 4)
+    coarse_counts: tuple[int, ...] = (3, 3, 6)
     refine_order: tuple[str, ...] = ()
     descent: str = 'CA_XY'
     descent_step: float = 0.05
     descent_step_angle: float = math.radians(10.0)
     descent_max_iter: int = 100
+    max_rfc: int = 20000
+    keep: str = 'visited'
     random_seed: int = 0
     random_max_samples: int = 200
     solver: str = 'auto'
@@ -81,6 +84,7 @@ class PlannerSettings:
 
     def __post_init__(self) -> None:
         checks = [('sampler', SAMPLERS), ('descent', tuple(DESCENT_VARIANTS)),
+                  ('keep', KEEP_MODES),
                   ('solver', SOLVERS), ('bound', BOUNDS), ('branching', BRANCHINGS),
                   ('confirm', CONFIRM)]
         for name, choices in checks:
@@ -128,6 +132,8 @@ def settings_from_config(cfg: Config) -> PlannerSettings:
                                              hi=360.0)),
         descent_max_iter=cfg.get_int('sampling.descent_max_iter', base.descent_max_iter, lo=1,
                                      hi=10000),
+        max_rfc=cfg.get_int('sampling.max_rfc', base.max_rfc, lo=1, hi=10_000_000),
+        keep=cfg.get_str('sampling.keep', base.keep, choices=KEEP_MODES),
         random_seed=cfg.get_int('sampling.random_seed', base.random_seed, lo=0),
         random_max_samples=cfg.get_int('sampling.random_max_samples', base.random_max_samples,
                                        lo=1, hi=1_000_000),
@@ -165,10 +171,11 @@ def sample_candidates(space: SetupSpace, reach: ReachFn | CountingReach,
                              f'values ({", ".join(space.names)})')
         return hierarchical(space, reach, settings.coarse_counts, fine_counts, settings.descent,
                             descent_steps, target, weights,
-                            settings.refine_order or None, settings.descent_max_iter)
+                            settings.refine_order or None, settings.descent_max_iter,
+                            settings.max_rfc, settings.keep)
     return random_sampling(space, reach, settings.random_seed, settings.random_max_samples,
                            settings.descent, descent_steps, target, weights,
-                           settings.descent_max_iter)
+                           settings.descent_max_iter, keep=settings.keep)
 
 
 # --------------------------------------------------------------------------- solving

@@ -29,6 +29,10 @@ DESCENT_VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
     'CA_XYA': ('II', ('xya',)),
 }
 SAMPLERS = ('fine_uniform', 'hierarchical', 'random')
+# What a refining sampler keeps as candidates: 'refined' = the setups its descents end at (the
+# paper, §IV-B/C); 'visited' = every setup it evaluated on the way (starts and descent steps
+# too). Both spend the same reachability calls; 'visited' only keeps what they already told.
+KEEP_MODES = ('refined', 'visited')
 
 
 class CountingReach:
@@ -44,7 +48,7 @@ class CountingReach:
         self.space = space
         self.fn = fn
         self.store: dict = {} if store is None else store
-        self._mine: set = set()
+        self._mine: dict = {}                 # key -> normalised sample, in call order
 
     @property
     def n_rfc(self) -> int:
@@ -53,7 +57,7 @@ class CountingReach:
     def __call__(self, sample: ArrayLike) -> NDArray[np.bool_]:
         s = self.space.normalize(sample)
         k = self.space.key(s)
-        self._mine.add(k)
+        self._mine.setdefault(k, s)
         out = self.store.get(k)
         if out is None:
             out = np.asarray(self.fn(s), dtype=bool).copy()
@@ -63,6 +67,12 @@ class CountingReach:
             out.setflags(write=False)
             self.store[k] = out
         return out
+
+    def evaluated(self, since: int = 0) -> tuple[list, list]:
+        """(samples, covers) of the distinct setups this wrapper was asked about, in call
+        order, from its ``since``-th call on (``since`` = an earlier ``n_rfc``)."""
+        keys = list(self._mine)[since:]
+        return [self._mine[k] for k in keys], [self.store[k] for k in keys]
 
 
 def as_counting(space: SetupSpace, reach: ReachFn | CountingReach) -> CountingReach:
@@ -281,6 +291,11 @@ def _as_candidates(space: SetupSpace, samples: list, covers: list, n_p: int, n_r
     return eliminate_dominated(Candidates(S, C, n_rfc, method))
 
 
+def _check_keep(keep: str) -> None:
+    if keep not in KEEP_MODES:
+        raise ValueError(f'keep={keep!r} unknown; use one of {list(KEEP_MODES)}')
+
+
 def fine_uniform(space: SetupSpace, reach: ReachFn | CountingReach,
                  counts: Sequence[int]) -> Candidates:
     """§IV-A: every setup of the uniform grid with ``counts`` per axis, dominated ones removed."""
@@ -297,17 +312,22 @@ def hierarchical(space: SetupSpace, reach: ReachFn | CountingReach, coarse_count
                  max_counts: Sequence[int], descent: str = 'CA_XY',
                  steps: ArrayLike | None = None, target: ArrayLike | None = None,
                  weights: ArrayLike | None = None, refine_order: Sequence[str] | None = None,
-                 max_iter: int = 100) -> Candidates:
+                 max_iter: int = 100, max_rfc: int | None = None,
+                 keep: str = 'refined') -> Candidates:
     """§IV-B: grid, refine new grid setups by ``descent``, drop dominated; while the union misses
     a ``target`` patch, halve the spacing along one axis (cycling through ``refine_order``) until
-    no axis can be refined without exceeding ``max_counts``.
+    no axis can be refined without exceeding ``max_counts``, or ``max_rfc`` reachability calls
+    are spent (checked after each refined setup).
 
     Args:
         coarse_counts, max_counts: grid counts per axis, first level and finest allowed.
         steps: (D,) descent steps (required unless descent is 'none').
         target: (P,) bool patches to cover (default all).
         refine_order: axis names in refinement order (default the space's order).
+        keep: one of KEEP_MODES: candidates (and the coverage test) from the refined setups
+            only, or from every setup visited.
     """
+    _check_keep(keep)
     reach = as_counting(space, reach)
     start = reach.n_rfc
     counts = [int(c) for c in coarse_counts]
@@ -322,25 +342,31 @@ def hierarchical(space: SetupSpace, reach: ReachFn | CountingReach, coarse_count
     seen: set = set()
     turn = 0
     tgt = None
+    spent = False
     while True:
         for s in space.grid(counts):
             k = space.key(s)
-            if k in seen:
+            if k in seen or k in keys:
                 continue
             seen.add(k)
             x, c = descend(space, reach, s, descent, steps if steps is not None
                            else np.ones(space.dim), weights, max_iter)
             _collect(space, samples, covers, keys, x, c)
+            if max_rfc is not None and reach.n_rfc - start >= max_rfc:
+                spent = True
+                break
+        if keep == 'visited':
+            samples, covers = reach.evaluated(start)
+            keys = {space.key(x) for x in samples}
         C = np.asarray(covers, dtype=bool)
-        keep = non_dominated(C)
-        samples = [samples[i] for i in keep]
-        covers = [covers[i] for i in keep]
-        keys = {space.key(x) for x in samples} | keys
+        nd = non_dominated(C)
+        samples = [samples[i] for i in nd]
+        covers = [covers[i] for i in nd]
         if tgt is None:
             tgt = (np.ones(C.shape[1], dtype=bool) if target is None
                    else np.asarray(target, dtype=bool))
-        union = C[keep].any(axis=0) if keep.size else np.zeros(C.shape[1], dtype=bool)
-        if not np.any(tgt & ~union):
+        union = C[nd].any(axis=0) if nd.size else np.zeros(C.shape[1], dtype=bool)
+        if spent or not np.any(tgt & ~union):
             break
         refinable = [i for i in order
                      if space.axes[i].refine_count(counts[i]) <= max_counts[i]]
@@ -361,7 +387,8 @@ def hierarchical(space: SetupSpace, reach: ReachFn | CountingReach, coarse_count
 def random_sampling(space: SetupSpace, reach: ReachFn | CountingReach, seed: int,
                     max_samples: int, descent: str = 'CA_XY', steps: ArrayLike | None = None,
                     target: ArrayLike | None = None, weights: ArrayLike | None = None,
-                    max_iter: int = 100, lattice: Sequence[int] | None = None) -> Candidates:
+                    max_iter: int = 100, lattice: Sequence[int] | None = None,
+                    keep: str = 'refined') -> Candidates:
     """§IV-C: random setup, refine by ``descent``, keep if new; until the kept setups cover
     ``target`` (default all patches) or ``max_samples`` were drawn; then drop dominated.
 
@@ -369,7 +396,9 @@ def random_sampling(space: SetupSpace, reach: ReachFn | CountingReach, seed: int
         lattice: grid counts per axis: draw setups uniformly from that grid's points instead
             of the continuous space (with ``steps`` equal to its spacing, every setup visited
             lies on the grid).
+        keep: one of KEEP_MODES (see hierarchical).
     """
+    _check_keep(keep)
     reach = as_counting(space, reach)
     start = reach.n_rfc
     rng = np.random.default_rng(seed)
@@ -390,8 +419,15 @@ def random_sampling(space: SetupSpace, reach: ReachFn | CountingReach, seed: int
         if tgt is None:
             tgt = np.ones(c.size, dtype=bool) if target is None else np.asarray(target, bool)
             union = np.zeros(c.size, dtype=bool)
-        _collect(space, samples, covers, keys, x, c)
-        union |= c
+        if keep == 'visited':
+            new_s, new_c = reach.evaluated(start + len(samples))
+            for y, cy in zip(new_s, new_c, strict=True):
+                samples.append(y)
+                covers.append(cy)
+                union |= cy
+        else:
+            _collect(space, samples, covers, keys, x, c)
+            union |= c
         if not np.any(tgt & ~union):
             break
     n_p = 0 if tgt is None else tgt.size

@@ -14,7 +14,11 @@ Beyond the paper (both switchable, both exact):
   problem, raised greedily element by element (fewest options first); it contains the
   independent-set bound (elements no single option covers two of need distinct options) and
   (b) a counting bound: ceil(remaining elements / most any option covers) options, at least the
-  sum of that many cheapest option costs. The paper's bound is t_s + min t_e of one more setup.
+  sum of that many cheapest option costs, and (c) a Lagrangian bound (cover rows relaxed, each
+  pose at most once; multipliers set at the root by subgradient ascent), each rounded up to the
+  common step of the option costs. The Lagrangian reduced costs also drop branches that cannot
+  beat the incumbent, and its multipliers drive a greedy primal heuristic at the root. The
+  paper's bound is t_s + min t_e of one more setup.
 - ``branching='element'``: branch only on the options covering the remaining element with the
   fewest options left (some option must cover it; the forced move is its special case), and drop
   the options of earlier siblings from later siblings' subtrees, so each set of options is
@@ -67,6 +71,21 @@ class SearchResult:
     n_expansions_to_best: int = 0
     status: str = ''
     extra: dict = field(default_factory=dict)
+
+
+def _cost_step(cost: np.ndarray) -> float:
+    """The largest g > 0 with every cost an integer multiple of g (up to 1e-9 relative), 0 if
+    there is none worth using (costs not on a grid of 1e-6)."""
+    c = np.asarray(cost, dtype=np.float64)
+    if not c.size or not np.isfinite(c).all() or (c <= 0).any():
+        return 0.0
+    q = np.rint(c * 1e6)
+    if np.any(np.abs(q - c * 1e6) > 1e-6 * np.maximum(q, 1.0)):
+        return 0.0
+    g = int(np.gcd.reduce(q.astype(np.int64)))
+    step = g / 1e6
+    ok = np.abs(c / step - np.rint(c / step)) <= 1e-9 * np.rint(c / step)
+    return float(step) if g > 0 and ok.all() else 0.0
 
 
 class _SearchStoppedError(Exception):
@@ -129,6 +148,18 @@ class _Search:
         self.ind_order = np.lexsort((-self.min_cost, self.counts)) if R.size \
             else np.zeros(0, np.int64)
         self.elem_opts = [np.flatnonzero(self.rcoverT[e]) for e in range(R.size)]
+        # Lagrangian bound (bound='strong'): options grouped by pose, multipliers set at the
+        # root by subgradient ascent (:meth:`set_multipliers`); costs' common step for rounding
+        self.pose_perm = np.argsort(self.pose_of, kind='stable')
+        ps = self.pose_of[self.pose_perm]
+        self.pose_starts = np.flatnonzero(np.r_[True, ps[1:] != ps[:-1]]) if V \
+            else np.zeros(0, np.int64)
+        self.spT_req = sp.csr_matrix(self.rcoverT, dtype=np.float64)         # (R, V)
+        self.u: np.ndarray | None = None
+        self.step = _cost_step(self.cost)
+        self.rc = np.zeros(V)
+        self.lag = -math.inf
+        self.floor = -math.inf         # a known lower bound of the option costs of any plan
         self.best_cost = cutoff        # only plans cheaper than the cutoff are wanted
         self.cutoff = cutoff
         self.best: list[int] = []
@@ -172,7 +203,89 @@ class _Search:
             if y > 0.0:
                 slack[opts] -= y
                 lb_dual += y
-        return self.contact_rem + max(lb_count, lb_dual)
+        lb = max(lb_count, lb_dual)
+        if self.u is not None:
+            lag, self.rc = self.lagrangian(self.u * self.Pr)
+            self.lag = lag
+            lb = max(lb, lag)
+        return self.contact_rem + self.round_up(lb)
+
+    def reduced_cost_bounds(self, cands: np.ndarray) -> np.ndarray:
+        """(len(cands),) lower bounds of the option costs still to pay by a completion taking
+        each candidate: the Lagrangian bound of the last :meth:`lower_bound` with that option
+        forced in (its reduced cost in place of its pose's term)."""
+        rc = self.rc
+        neg = np.where(self.avail, np.minimum(rc, 0.0), 0.0)
+        mins = np.minimum.reduceat(neg[self.pose_perm], self.pose_starts)
+        pose_min = np.empty_like(mins)
+        pose_min[self.pose_of[self.pose_perm[self.pose_starts]]] = mins
+        return self.lag - pose_min[self.pose_of[cands]] + rc[cands]
+
+    def round_up(self, lb: float) -> float:
+        """``lb`` raised to the next multiple of the common step of the option costs (a sum of
+        option costs is such a multiple)."""
+        if self.step > 0.0 and math.isfinite(lb):
+            return self.step * math.ceil(lb / self.step - 1e-6)
+        return lb
+
+    def lagrangian(self, u: np.ndarray) -> tuple[float, np.ndarray]:
+        """(L(u), reduced costs): the Lagrangian bound of the remaining covering problem with
+        multipliers ``u`` >= 0 on the required elements (0 on covered ones), each pose at most
+        once: sum u_e + sum over poses of min(0, least reduced cost c_v - u(v) of its
+        available options). A lower bound for any such ``u``."""
+        rc = self.cost - self.sp_req @ u
+        neg = np.where(self.avail, np.minimum(rc, 0.0), 0.0)
+        if not neg.size:
+            return float(u.sum()), rc
+        mins = np.minimum.reduceat(neg[self.pose_perm], self.pose_starts)
+        return float(u.sum() + mins.sum()), rc
+
+    def set_multipliers(self, ub: float, iters: int = 2000, patience: int = 50,
+                        lam0: float = 2.0) -> float:
+        """Subgradient ascent on L(u) at the root (``ub``: an upper bound of the fixed cost);
+        keeps the best multipliers for the node bounds. Each improvement of L(u) also offers
+        the greedy plan weighting elements by u (a Lagrangian primal heuristic) as incumbent.
+        Returns the best L(u)."""
+        V, R = self.rcover.shape
+        if not (V and R):
+            return 0.0
+        width = np.maximum(self.rcover.sum(axis=1), 1)
+        u = np.array([(self.cost[o] / width[o]).min() for o in self.elem_opts])
+        best_l, best_u = -math.inf, u.copy()
+        lam, stall, tried = lam0, 0, -10
+        for it in range(iters):
+            lval, rc = self.lagrangian(u)
+            if lval > best_l + 1e-9:
+                best_l, best_u, stall = lval, u.copy(), 0
+                if it >= tried + 10 and self.offer(self.greedy_plan(u)):
+                    ub = min(ub, self.best_cost - self.pb.contact_total)
+                    if self.at_floor():
+                        break
+                tried = it if it >= tried + 10 else tried
+            else:
+                stall += 1
+                if stall >= patience:
+                    lam, stall = lam / 2.0, 0
+                    if lam < 1e-4:
+                        break
+            if math.isfinite(ub) and self.round_up(best_l) >= ub - 1e-9:
+                break
+            # x(u): in each pose the option of least negative reduced cost
+            rcp = np.where(self.avail, rc, np.inf)[self.pose_perm]
+            mins = np.minimum.reduceat(rcp, self.pose_starts)
+            sizes = np.diff(np.r_[self.pose_starts, rcp.size])
+            pick = (rcp <= np.repeat(mins, sizes)) & (rcp < 0.0)
+            x = np.zeros(V)
+            x[self.pose_perm[pick]] = 1.0
+            g = 1.0 - self.spT_req @ x
+            g[(u <= 0.0) & (g < 0.0)] = 0.0
+            norm = float(g @ g)
+            if norm == 0.0:
+                break
+            target = ub if math.isfinite(ub) else 1.05 * abs(best_l) + 1.0
+            u = np.maximum(0.0, u + lam * max(target - lval, 1e-6 * abs(target)) / norm * g)
+        self.u = best_u
+        return best_l
 
     def remaining(self, opts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(area m^2, contact s) each option in ``opts`` would clean of what remains."""
@@ -182,6 +295,65 @@ class _Search:
     def touches_all(self) -> np.ndarray:
         """(V,) bool: options reaching some remaining element."""
         return (self.sp_all @ self.Pa.astype(np.float64)) > 0.5
+
+    # ----------------------------------------------------------------- plans
+    def is_plan(self, options: list[int]) -> bool:
+        """``options`` cover every required element, each pose at most once."""
+        if not options:
+            return self.rcover.shape[1] == 0
+        opts = np.asarray(options, dtype=np.int64)
+        return bool(self.rcover[opts].any(axis=0).all()
+                    and np.unique(self.pose_of[opts]).size == opts.size)
+
+    def greedy_plan(self, weight: np.ndarray | None = None,
+                    start: list[int] | None = None) -> list[int]:
+        """A plan by greedy covering (most ``weight`` of new required elements per cost,
+        default weight 1; a pose once) from the options ``start``, its redundant options
+        dropped dearest first ([] if stuck)."""
+        V, R = self.rcover.shape
+        w = np.ones(R) if weight is None else np.maximum(weight, 1e-9)
+        left = np.ones(R, dtype=bool)
+        free = np.ones(V, dtype=bool)
+        chosen: list[int] = []
+        for v in start or []:              # a partial plan to complete (poses kept distinct)
+            if 0 <= v < V and free[v]:
+                chosen.append(int(v))
+                left &= ~self.rcover[v]
+                free[self.pose_options[self.pose_of[v]]] = False
+        while left.any():
+            gain = self.sp_req @ (left * w)
+            score = np.where(free & (gain > 0.0), gain / np.maximum(self.cost, 1e-9), -1.0)
+            v = int(np.argmax(score))
+            if score[v] < 0:
+                return []
+            chosen.append(v)
+            left &= ~self.rcover[v]
+            free[self.pose_options[self.pose_of[v]]] = False
+        return self._prune_redundant(chosen)
+
+    def _prune_redundant(self, chosen: list[int]) -> list[int]:
+        for v in sorted(chosen, key=lambda w: -self.cost[w]):
+            rest = [w for w in chosen if w != v]
+            if rest and self.rcover[rest].any(axis=0).all():
+                chosen = rest
+        return chosen
+
+    def at_floor(self) -> bool:
+        """The best plan's option costs reach the known lower bound ``floor``: it is optimal."""
+        fixed = self.best_cost - self.pb.contact_total
+        return self.found and fixed <= self.floor * (1.0 + 1e-12) + 1e-9
+
+    def offer(self, options: list[int]) -> bool:
+        """Take ``options`` as the incumbent if it is a plan cheaper than the best so far."""
+        if not self.is_plan(options):
+            return False
+        c = float(self.cost[options].sum()) + self.contact_rem if options else self.contact_rem
+        if c < self.best_cost and (not math.isfinite(self.best_cost)
+                                   or c < self.best_cost - 1e-9 * abs(self.best_cost)):
+            self.found, self.best_cost, self.best = True, c, list(options)
+            self.t_best = time.perf_counter() - self.t0
+            return True
+        return False
 
     # ----------------------------------------------------------------- moves
     def _take(self, c: int, drop: np.ndarray) -> tuple:
@@ -229,10 +401,14 @@ class _Search:
                 self.best = list(self.curr)
                 self.n_exp_best = self.n_exp
                 self.t_best = time.perf_counter() - self.t0
+                if self.at_floor():
+                    raise _SearchStoppedError('optimal')
             return
+        pruned_by_rc = False
         if self.pruning and (self.found or math.isfinite(self.cutoff)):   # step 4
             if curr_cost + self.lower_bound() >= self.best_cost - 1e-9 * abs(self.best_cost):
                 return
+            pruned_by_rc = self.u is not None and self.bound == 'strong'
         rem = np.flatnonzero(self.Pr)                                 # step 5
         if self.branching == 'element':
             cnt = self.counts[rem]
@@ -253,6 +429,11 @@ class _Search:
                 cands = np.flatnonzero(self.avail & self.rcoverT[e])
             else:
                 cands = np.flatnonzero(self.avail & self.touches_all())
+        if pruned_by_rc and cands.size:
+            # drop the options no completion improving on the best can take
+            lb_c = np.array([self.round_up(x) for x in self.reduced_cost_bounds(cands)])
+            cands = cands[curr_cost + self.contact_rem + lb_c
+                          < self.best_cost - 1e-9 * abs(self.best_cost)]
         if cands.size == 0:
             return
         if self.guiding:
@@ -285,7 +466,9 @@ class _Search:
 def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool = True,
                      pruning: bool = True, forced_move: bool = True, bound: str = 'strong',
                      branching: str = 'element', max_expansions: int | None = None,
-                     lazy_rows: bool = False, cutoff: float = math.inf) -> SearchResult:
+                     lazy_rows: bool = False, cutoff: float = math.inf,
+                     floor: float = -math.inf,
+                     incumbent: list[int] | None = None) -> SearchResult:
     """Algorithms 1-2: the cheapest plan found within ``time_limit`` s (T_max).
 
     Args:
@@ -301,12 +484,22 @@ def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool =
         cutoff: s, look only for plans cheaper than this (a plan of that cost is known); if
             the search ends without one, the result has cost inf, proved True and lower bound
             ``cutoff``.
+        floor: s, a known lower bound of the option costs (contact excluded) of every plan,
+            e.g. the optimum of a restriction of ``pb``: the search stops as soon as it finds a
+            plan that cheap (it is optimal).
+        incumbent: options of ``pb``, a (partial) plan to start from (bound='strong' with
+            pruning): completed greedily, it is the first incumbent if cheaper than the cutoff.
+
+    With bound='strong' and pruning, the root also runs a greedy primal heuristic (its plan is
+    the first incumbent) and sets the multipliers of the Lagrangian bound.
     """
     if lazy_rows:
-        def once(sub: CoverProblem, left: float, cut: float = math.inf) -> SearchResult:
+        def once(sub: CoverProblem, left: float, cut: float = math.inf,
+                 floor: float = -math.inf, incumbent: list[int] | None = None) -> SearchResult:
             return branch_and_bound(sub, left, guiding, pruning, forced_move, bound, branching,
-                                    max_expansions, cutoff=cut)
-        return row_generation(pb, once, time_limit, 'branch_and_bound', use_cutoff=True)
+                                    max_expansions, cutoff=cut, floor=floor, incumbent=incumbent)
+        return row_generation(pb, once, time_limit, 'branch_and_bound', use_cutoff=True,
+                              pass_floor=True, warm_start=True)
     if bound not in BOUNDS:
         raise ValueError(f'bound {bound!r} unknown; use one of {list(BOUNDS)}')
     if branching not in BRANCHINGS:
@@ -315,14 +508,21 @@ def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool =
         raise ValueError(f'time_limit must be > 0 s, got {time_limit!r}')
     s = _Search(pb, time_limit, guiding, pruning, forced_move, bound, branching, max_expansions,
                 cutoff)
+    s.floor = floor
     root_bound = pb.contact_total
     status = 'optimal'
-    if pb.n_elements:
-        saved = s.bound
-        s.bound = 'strong'
-        root_bound = s.lower_bound()
-        s.bound = saved
     try:
+        if pb.n_elements and bound == 'strong' and pruning:
+            for start in ([incumbent] if incumbent else []) + [None]:
+                s.offer(s.greedy_plan(start=start))
+            if s.at_floor():
+                raise _SearchStoppedError('optimal')
+            s.set_multipliers(s.best_cost - pb.contact_total)
+        if pb.n_elements:
+            saved = s.bound
+            s.bound = 'strong'
+            root_bound = s.lower_bound()
+            s.bound = saved
         s.add_setup(0.0)
     except _SearchStoppedError as stop:
         status = str(stop)
@@ -332,6 +532,8 @@ def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool =
         status = 'infeasible'
     if not s.found:
         s.best_cost = math.inf
+    else:                 # the same sum for the same plan, however it was found
+        s.best_cost = pb.plan_cost(s.best)
     if proved and not s.found and math.isfinite(cutoff):
         lb = cutoff                    # nothing cheaper than the cutoff exists
     else:
@@ -438,9 +640,30 @@ def _complete(pb: CoverProblem, pk: _Packed, options: list[int]) -> list[int]:
     return chosen
 
 
+def _map_options(pb: CoverProblem, sub: CoverProblem, idx: NDArray[np.int64],
+                 rows: NDArray[np.int64], options: list[int]) -> list[int]:
+    """Options of ``sub`` (the restriction of ``pb`` to ``rows``, its options ``idx`` of
+    ``pb``) standing for ``options`` of ``pb``: the same option if kept, else the cheapest kept
+    one covering at least as much of ``rows`` at no greater cost."""
+    out = []
+    for v in options:
+        k = int(np.searchsorted(idx, v))
+        if k < idx.size and idx[k] == v:
+            out.append(k)
+            continue
+        need = pb.option_cover[v, rows]
+        ok = ~np.any(need & ~sub.option_cover, axis=1) & (sub.option_cost
+                                                          <= pb.option_cost[v] + 1e-12)
+        if ok.any():
+            cand = np.flatnonzero(ok)
+            out.append(int(cand[np.argmin(sub.option_cost[cand])]))
+    return out
+
+
 def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResult],
                    time_limit: float, solver: str, n_add: int = 12,
-                   use_cutoff: bool = False) -> SearchResult:
+                   use_cutoff: bool = False, pass_floor: bool = False,
+                   warm_start: bool = False) -> SearchResult:
     """Solve ``pb`` exactly by solving restrictions to growing element sets (lazy rows).
 
     Each round solves the problem over the current elements (options dominated there removed);
@@ -449,7 +672,11 @@ def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResul
     At the time limit: the best complete plan seen (rounds' plans completed greedily) and the
     best lower bound of the rounds. With ``use_cutoff``, ``solve_restricted(sub, seconds,
     cutoff)`` is told the cost of the best complete plan (in the restricted problem's terms) and
-    looks only for cheaper plans: finding none proves that plan optimal.
+    looks only for cheaper plans: finding none proves that plan optimal. With ``pass_floor``,
+    ``solve_restricted(sub, seconds, floor=...)`` is told the best lower bound so far (fixed
+    costs, without contact time): a restriction to more elements costs at least that much.
+    With ``warm_start``, ``solve_restricted(..., incumbent=...)`` is given the previous round's
+    plan, in the options of this round's problem (each option or one dominating it there).
     """
     t0 = time.perf_counter()
     deadline = t0 + time_limit
@@ -463,6 +690,7 @@ def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResul
     lb_fixed = 0.0
     n_exp = 0
     rounds = 0
+    prev: list[int] = []
     status = 'time_limit'
     proved = False
     while True:
@@ -471,10 +699,15 @@ def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResul
             break
         rounds += 1
         sub, idx = restrict(pb, rows, pk.width)
+        args: list = []
+        kw: dict = {}
         if use_cutoff and math.isfinite(best_cost):
-            res = solve_restricted(sub, left, best_cost - pb.contact_total + sub.contact_total)
-        else:
-            res = solve_restricted(sub, left)
+            args.append(best_cost - pb.contact_total + sub.contact_total)
+        if pass_floor:
+            kw['floor'] = lb_fixed
+        if warm_start and prev:
+            kw['incumbent'] = _map_options(pb, sub, idx, rows, prev)
+        res = solve_restricted(sub, left, *args, **kw)
         n_exp += res.n_expansions
         if math.isfinite(res.lower_bound):
             lb_fixed = max(lb_fixed, res.lower_bound - sub.contact_total)
@@ -483,6 +716,7 @@ def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResul
                 proved, status = True, 'optimal'      # nothing beats the best complete plan
             break
         opts = [int(idx[v]) for v in res.options]
+        prev = opts
         covered = pb.option_cover[opts].any(axis=0)       # covers every row of this round
         if covered.all():
             full = opts

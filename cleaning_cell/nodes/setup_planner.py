@@ -38,6 +38,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.cost_model import cost_model_from_config
+from cleaning_cell.core.mesh import MeshError, load_mesh  # open3d loaded before the node exists
 from cleaning_cell.core.setup_planning import (
     Part,
     SetupPlan,
@@ -46,6 +47,7 @@ from cleaning_cell.core.setup_planning import (
 )
 from cleaning_cell.core.setup_space import setup_space_from_config
 from cleaning_cell.qos import LATCHED
+from cleaning_cell.tools.prepare_part import build_part, demo_part_name
 
 SECTION = 'setup_planner.ros__parameters'
 NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
@@ -62,6 +64,8 @@ RANGES = {
     'sampling.descent_step_deg': ('deg per descent step along rotation axes', 0.01, 360.0),
     'sampling.descent_max_iter': ('most steps per descent phase', 1, 10000),
     'sampling.random_seed': ('seed of random sampling', 0, 2 ** 31 - 1),
+    'sampling.max_rfc': ('hierarchical sampling stops after this many reach calls', 1,
+                         10_000_000),
     'sampling.random_max_samples': ('random sampling gives up after this many', 1, 1_000_000),
     'search.time_limit': ('s, T_max of each solver', 0.01, 3600.0),
     'search.confirm_rounds': ('most replans after the exact check drops a patch', 1, 20),
@@ -76,6 +80,7 @@ TEXT = {
     'sampling.method': 'fine_uniform | hierarchical | random',
     'sampling.coarse_counts': 'first hierarchical grid, points per axis',
     'sampling.refine_order': 'axes refined in turn',
+    'sampling.keep': 'refined (descent end points, the paper) | visited (every setup evaluated)',
     'sampling.descent': 'none | C_XY | CA_XY | C_XY_A | CA_XY_A | C_XYA | CA_XYA (Table I)',
     'search.solver': 'auto | milp | branch_and_bound',
     'search.guiding': 'sort branches by cleaning rate', 'search.pruning': 'lower-bound pruning',
@@ -213,8 +218,6 @@ class SetupPlannerNode(Node):
         return SetParametersResult(successful=True)
 
     def _load_mesh(self):
-        from cleaning_cell.core.mesh import MeshError, load_mesh  # noqa: PLC0415
-        from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
         folder = self.get_parameter('part_folder').value
         path = self.get_parameter('mesh_file').value
         try:

@@ -33,6 +33,7 @@ from cleaning_cell.sim.abrasion import PATTERNS, PLANES, PROCESS_LIMITS, Process
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import MotionResult
 from cleaning_cell.sim.world import ARMS
+from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 GROUND_TRUTH = 'ground_truth'   # namespace of the evaluation-only topics
 
@@ -162,11 +163,6 @@ class SimDriver(Node):
         return ProcessParams(**values)
 
     def _build_sim(self, cell_cfg, sim_cfg) -> SimCell:
-        from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
-            build_part,
-            demo_part_name,
-            load_prepared,
-        )
 
         folder = self.get_parameter('part_folder').value
         if folder:

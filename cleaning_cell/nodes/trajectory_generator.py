@@ -72,6 +72,7 @@ from cleaning_cell.core.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.transforms import invert, rotation_angle
 from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
+from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
@@ -239,11 +240,6 @@ class TrajectoryGenerator(Node):
         return SetParametersResult(successful=True)
 
     def _load_part(self):
-        from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
-            build_part,
-            demo_part_name,
-            load_prepared,
-        )
 
         folder = self.get_parameter('part_folder').value
         if folder:
