@@ -22,21 +22,24 @@ PATTERNS = ('none', 'sine', 'lissajous')
 PLANES = ('xy', 'xz', 'yz')
 LISSAJOUS_PHASE = 0.5 * math.pi
 
-#: (lo, hi) of every numeric field: the driver contract's limits (KUKA Sunrise Cartesian
-#: impedance: 0-5000 N/m, 0-300 Nm/rad, damping ratio 0.1-1, oscillation up to 15 Hz).
-LIMITS: dict[str, tuple[float, float]] = {
-    'speed': (0.001, 0.5),           # m/s tool speed v along the path
-    'normal_force': (0.0, 100.0),    # N, F_z pressed along the tool axis
-    'stiffness_x': (0.0, 5000.0),    # N/m, S_x
-    'stiffness_y': (0.0, 5000.0),    # N/m, S_y
-    'stiffness_z': (0.0, 5000.0),    # N/m, along the tool axis
-    'stiffness_rot': (0.0, 300.0),   # Nm/rad
-    'damping': (0.1, 1.0),           # Lehr's damping ratio of the impedance
-    'frequency_x': (0.0, 15.0),      # Hz, f_x (first axis of the plane)
-    'frequency_y': (0.0, 15.0),      # Hz, f_y (second axis)
-    'amplitude_x': (0.0, 50.0),      # N, F_x
-    'amplitude_y': (0.0, 50.0),      # N, F_y
+#: name -> (lo, hi, unit, description) of every numeric process parameter of the driver contract,
+#: with the controller's limits (KUKA Sunrise Cartesian impedance: translational stiffness
+#: 0-5000 N/m, rotational 0-300 Nm/rad, damping ratio 0.1-1, oscillation up to 15 Hz).
+PROCESS_LIMITS: dict[str, tuple[float, float, str, str]] = {
+    'speed': (0.001, 0.5, 'm/s', 'tool speed along a contact path the driver times itself'),
+    'normal_force': (0.0, 100.0, 'N', 'force pressing the tool into the surface (tool z)'),
+    'stiffness_x': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool x'),
+    'stiffness_y': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool y'),
+    'stiffness_z': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool z (normal)'),
+    'stiffness_rot': (0.0, 300.0, 'Nm/rad', 'rotational stiffness'),
+    'damping': (0.1, 1.0, '1', 'Lehr damping ratio of the impedance'),
+    'frequency_x': (0.0, 15.0, 'Hz', 'oscillation frequency along the first plane axis'),
+    'frequency_y': (0.0, 15.0, 'Hz', 'oscillation frequency along the second plane axis'),
+    'amplitude_x': (0.0, 50.0, 'N', 'oscillation force amplitude along the first plane axis'),
+    'amplitude_y': (0.0, 50.0, 'N', 'oscillation force amplitude along the second plane axis'),
 }
+#: (lo, hi) of every numeric field.
+LIMITS: dict[str, tuple[float, float]] = {k: (v[0], v[1]) for k, v in PROCESS_LIMITS.items()}
 CHOICES: dict[str, tuple[str, ...]] = {'oscillation': PATTERNS, 'plane': PLANES}
 
 
@@ -60,6 +63,9 @@ class ProcessParameters:
 
     def __post_init__(self) -> None:
         validate_process(asdict(self), 'ProcessParameters')
+
+    def as_dict(self) -> dict[str, float | str]:
+        return asdict(self)
 
     def with_values(self, **values: object) -> ProcessParameters:
         """A copy with some fields replaced (validated)."""

@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.mesh import MeshError
+from cleaning_cell.core.oscillation import process_from_config
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
 from cleaning_cell.sim.abrasion import PATTERNS, PLANES, PROCESS_LIMITS, ProcessParams
 from cleaning_cell.sim.cell import SimCell
@@ -125,7 +126,7 @@ class SimDriver(Node):
                                    cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
                                    d(description=f'{arm} joint names are <prefix>1..7',
                                      read_only=True))
-        defaults = ProcessParams()
+        defaults = process_from_config(load_config('process.yaml'))   # the cell's defaults
         for name, (lo, hi, unit, text) in PROCESS_LIMITS.items():
             self.declare_parameter(
                 f'process.{name}', float(getattr(defaults, name)),

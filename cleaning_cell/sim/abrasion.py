@@ -3,54 +3,17 @@ force from a Cartesian impedance model and the oscillation's speed from a driven
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
+from cleaning_cell.core.oscillation import PATTERNS, PLANES, PROCESS_LIMITS, ProcessParameters
 
-PATTERNS = ('none', 'sine', 'lissajous')
-PLANES = ('xy', 'xz', 'yz')
-
-# name -> (lo, hi, unit, description): the process parameters of the driver contract, with the
-# controller's limits (KUKA Sunrise: translational stiffness 0..5000 N/m, rotational 0..300 Nm/rad,
-# damping ratio 0.1..1, sine/Lissajous frequency up to 15 Hz).
-PROCESS_LIMITS: dict[str, tuple[float, float, str, str]] = {
-    'speed': (0.001, 0.5, 'm/s', 'tool speed along a contact path the driver times itself'),
-    'normal_force': (0.0, 100.0, 'N', 'force pressing the tool into the surface (tool z)'),
-    'stiffness_x': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool x'),
-    'stiffness_y': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool y'),
-    'stiffness_z': (0.0, 5000.0, 'N/m', 'Cartesian stiffness along tool z (normal)'),
-    'stiffness_rot': (0.0, 300.0, 'Nm/rad', 'rotational stiffness'),
-    'damping': (0.1, 1.0, '1', 'Lehr damping ratio of the impedance'),
-    'frequency_x': (0.0, 15.0, 'Hz', 'oscillation frequency along the first plane axis'),
-    'frequency_y': (0.0, 15.0, 'Hz', 'oscillation frequency along the second plane axis'),
-    'amplitude_x': (0.0, 50.0, 'N', 'oscillation force amplitude along the first plane axis'),
-    'amplitude_y': (0.0, 50.0, 'N', 'oscillation force amplitude along the second plane axis'),
-}
-
-
-@dataclass(frozen=True)
-class ProcessParams:
-    """Process parameters active during one contact path (see :data:`PROCESS_LIMITS`)."""
-
-    speed: float = 0.03
-    normal_force: float = 10.0
-    stiffness_x: float = 5000.0
-    stiffness_y: float = 5000.0
-    stiffness_z: float = 2000.0
-    stiffness_rot: float = 300.0
-    damping: float = 0.7
-    oscillation: str = 'sine'
-    plane: str = 'xy'
-    frequency_x: float = 7.0
-    frequency_y: float = 5.0
-    amplitude_x: float = 20.0
-    amplitude_y: float = 20.0
-
-    def as_dict(self) -> dict[str, float | str]:
-        return asdict(self)
+# The process parameters of the driver contract are defined once, in core (the trajectory side
+# sends them, the driver checks and applies them).
+ProcessParams = ProcessParameters
 
 
 def check_process_value(name: str, value: object) -> str | None:
