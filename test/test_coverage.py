@@ -1,10 +1,10 @@
 """Footprint coverage and overlap on the mesh; every pass of every test part covers >= 99%."""
 import numpy as np
 import pytest
+from meshes import flat_grid
 from numpy.testing import assert_array_equal
 
 from cleaning_cell.core.coverage import coverage_report, densify, footprint_visits
-from cleaning_cell.core.mesh import PartMesh
 from cleaning_cell.core.pass_planner import PassPlanner
 from cleaning_cell.core.pass_sets import pass_patch_sets
 from cleaning_cell.core.reachability import make_reachability, reachable_patches
@@ -16,17 +16,7 @@ from cleaning_cell.core.transforms import invert, make_transform
 R = 0.02
 
 
-def grid(nx=30, ny=20, cell=0.01):
-    """Flat grid in z = 0 centred at the origin, cleaned side +z."""
-    xs = (np.arange(nx + 1) - nx / 2) * cell
-    ys = (np.arange(ny + 1) - ny / 2) * cell
-    X, Y = np.meshgrid(xs, ys, indexing='ij')
-    V = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
-    idx = np.arange(V.shape[0]).reshape(nx + 1, ny + 1)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return PartMesh(V, F, 'grid')
+grid = flat_grid
 
 
 def segment_distance(p, a, b):

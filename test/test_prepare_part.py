@@ -18,6 +18,7 @@ from cleaning_cell.tools.prepare_part import (
     demo_part_name,
     load_prepared,
     main,
+    node_part_mesh,
     part_names,
     prepare_part,
     read_part_info,
@@ -193,3 +194,18 @@ def test_bad_parts_config(tmp_path):
         build_part('blob', cfg)
     with pytest.raises(ValueError, match=r'\[box\]: box: size must be a positive number, got -2'):
         build_part('box', cfg)
+
+
+def test_node_part_mesh_takes_the_first_source_set(tmp_path):
+    built = build_part('schwefel').mesh
+    assert_array_equal(node_part_mesh(part='schwefel').faces, built.faces)
+    prepared = prepare_part('schwefel', out=tmp_path)
+    from_folder = node_part_mesh(str(prepared.folder), 'ignored.ply', 'sine')
+    assert_array_equal(from_folder.faces, built.faces)
+    assert from_folder.name == prepared.folder.name
+    path = tmp_path / 'part.ply'
+    save_mesh(built, path)
+    assert_array_equal(node_part_mesh('', str(path), 'sine').faces, built.faces)
+    with pytest.raises(MeshError, match='nothing.ply'):
+        node_part_mesh('', str(tmp_path / 'nothing.ply'))
+    assert node_part_mesh().n_faces == build_part(demo_part_name()).mesh.n_faces

@@ -1,9 +1,9 @@
 """Tool paths: arc-length splines, tool frames, contact segments, splitting, repositioning."""
 import numpy as np
 import pytest
+from meshes import flat_grid
 from numpy.testing import assert_allclose, assert_array_equal
 
-from cleaning_cell.core.mesh import PartMesh
 from cleaning_cell.core.pass_planner import PassPlanner
 from cleaning_cell.core.raster import RasterLine
 from cleaning_cell.core.robots import load_robot
@@ -23,18 +23,7 @@ from cleaning_cell.core.tool_path import (
 )
 from cleaning_cell.core.transforms import make_transform
 
-
-def grid(nx=30, ny=20, cell=0.01):
-    """Flat grid in z = 0 centred at the origin, cleaned side +z."""
-    xs = (np.arange(nx + 1) - nx / 2) * cell
-    ys = (np.arange(ny + 1) - ny / 2) * cell
-    X, Y = np.meshgrid(xs, ys, indexing='ij')
-    V = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
-    idx = np.arange(V.shape[0]).reshape(nx + 1, ny + 1)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return PartMesh(V, F, 'grid')
+grid = flat_grid
 
 
 def line(y, x0=-0.1, x1=0.1, n=21, plane=0):

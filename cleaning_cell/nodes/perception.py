@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -27,11 +26,11 @@ from std_srvs.srv import Trigger
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.localisation import LocalisationError
-from cleaning_cell.core.mesh import MeshError, PartMesh, load_mesh
+from cleaning_cell.core.mesh import MeshError, PartMesh
 from cleaning_cell.core.observation import StainObserver
 from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
-from cleaning_cell.tools.prepare_part import build_part, demo_part_name
+from cleaning_cell.tools.prepare_part import node_part_mesh
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
 
@@ -139,16 +138,10 @@ class PerceptionNode(Node):
         """The part mesh, with the same triangle order as the driver's: a prepared folder's
         mesh.ply, a mesh file, or the parts.yaml part built as tools.prepare_part builds it
         (the stain is never read: perception measures it)."""
-        folder = self.get_parameter('part_folder').value
-        path = self.get_parameter('mesh_file').value
         try:
-            if folder:
-                return load_mesh(Path(folder) / 'mesh.ply', validate=False,
-                                 name=Path(folder).name)
-            if path:
-                return load_mesh(Path(path))
-            name = self.get_parameter('part').value or demo_part_name()
-            return build_part(name).mesh  # exactly what prepare_part (and the driver) builds
+            return node_part_mesh(self.get_parameter('part_folder').value,
+                                  self.get_parameter('mesh_file').value,
+                                  self.get_parameter('part').value)
         except (MeshError, ValueError, TypeError) as exc:
             raise ConfigError(f'perception: cannot load the part: {exc}') from None
 

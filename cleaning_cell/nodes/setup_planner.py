@@ -14,7 +14,6 @@ from __future__ import annotations
 import array
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -38,7 +37,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.cost_model import cost_model_from_config
-from cleaning_cell.core.mesh import MeshError, load_mesh  # open3d loaded before the node exists
+from cleaning_cell.core.mesh import MeshError  # open3d loaded before the node exists
 from cleaning_cell.core.setup_planning import (
     Part,
     SetupPlan,
@@ -47,7 +46,7 @@ from cleaning_cell.core.setup_planning import (
 )
 from cleaning_cell.core.setup_space import setup_space_from_config
 from cleaning_cell.qos import LATCHED
-from cleaning_cell.tools.prepare_part import build_part, demo_part_name
+from cleaning_cell.tools.prepare_part import node_part_mesh
 
 SECTION = 'setup_planner.ros__parameters'
 NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
@@ -218,15 +217,10 @@ class SetupPlannerNode(Node):
         return SetParametersResult(successful=True)
 
     def _load_mesh(self):
-        folder = self.get_parameter('part_folder').value
-        path = self.get_parameter('mesh_file').value
         try:
-            if folder:
-                return load_mesh(Path(folder) / 'mesh.ply', validate=False,
-                                 name=Path(folder).name)
-            if path:
-                return load_mesh(Path(path))
-            return build_part(self.get_parameter('part').value or demo_part_name()).mesh
+            return node_part_mesh(self.get_parameter('part_folder').value,
+                                  self.get_parameter('mesh_file').value,
+                                  self.get_parameter('part').value)
         except (MeshError, ValueError, TypeError) as exc:
             raise ConfigError(f'setup_planner: cannot load the part: {exc}') from None
 

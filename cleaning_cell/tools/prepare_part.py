@@ -92,6 +92,22 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
     return _finish(mesh, st, area, source)
 
 
+def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
+    """The part mesh a node works on, by its parameters, first that is set: a prepared folder's
+    mesh.ply, a mesh file, or the parts.yaml part (default the demo part) built exactly as
+    :func:`build_part` builds it for the driver (same triangle order; the stain is not read).
+
+    Raises:
+        MeshError, ValueError: the file or part cannot be loaded (the message names it).
+    """
+    if part_folder:
+        return load_mesh(Path(part_folder) / 'mesh.ply', validate=False,
+                         name=Path(part_folder).name)
+    if mesh_file:
+        return load_mesh(Path(mesh_file))
+    return build_part(part or demo_part_name()).mesh
+
+
 def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', *,
                  mesh_path: str | os.PathLike | None = None, name: str | None = None,
                  max_face_area: float | None = None, stain_faces: int | None = None,
