@@ -4,7 +4,7 @@ import pytest
 from test_setup_search import COST, brute_force, random_instance
 
 from cleaning_cell.core.cost_model import build_cover_problem, sequence_time
-from cleaning_cell.core.setup_milp import solve_milp
+from cleaning_cell.core.setup_milp import pass_level_bound, solve_milp
 
 
 @pytest.mark.parametrize('lazy', [False, True])
@@ -56,3 +56,28 @@ def test_nothing_to_clean_and_bad_arguments():
         solve_milp(pb, 0.0, lazy_rows=False)
     with pytest.raises(ValueError, match='mip_rel_gap'):
         solve_milp(pb, 1.0, mip_rel_gap=1.5, lazy_rows=False)
+
+
+def test_pass_level_bound_is_a_lower_bound_and_tight_when_passes_stack():
+    rng = np.random.default_rng(21)
+    tight = 0
+    for _ in range(25):
+        cover, areas, passes = random_instance(rng, 6, 16)
+        pb = build_cover_problem(cover, areas, passes, COST)
+        if pb.n_elements == 0:
+            continue
+        want = brute_force(cover, areas, passes) - pb.contact_total   # fixed costs only
+        lb = pass_level_bound(pb, 10.0)
+        assert 0.0 <= lb <= want + 1e-9
+        tight += abs(lb - want) < 1e-9
+        # the MILP starting from the bound still finds the optimum, and says it used it
+        r = solve_milp(pb, 10.0)
+        assert r.proved and r.cost == pytest.approx(want + pb.contact_total, rel=1e-12)
+        assert r.extra['pass_level_bound'] == pytest.approx(lb)
+    assert tight > 0                      # the bound proves some optima outright
+    # one pose reaching everything: tau_L = 1 per level, the bound is t_s + t_r N_max
+    cover = np.ones((3, 5), dtype=bool)
+    passes = np.array([1, 2, 3, 1, 2])
+    pb = build_cover_problem(cover, np.full(5, 1e-4), passes, COST)
+    assert pass_level_bound(pb) == pytest.approx(COST.setup_time + 3 * COST.reposition_time)
+

@@ -23,7 +23,7 @@ from cleaning_cell.core.setup_search import SearchResult, relative_gap, row_gene
 
 def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 0.0,
                presolve: bool = True, lazy_rows: bool = True,
-               floor: float = -math.inf) -> SearchResult:
+               floor: float = -math.inf, pass_bound: bool = True) -> SearchResult:
     """The optimal plan of ``pb`` (or the best within ``time_limit`` s, with its gap).
 
     Args:
@@ -32,11 +32,25 @@ def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 
         floor: s, a known lower bound of the option costs of every plan (the optimum of a
             restriction of ``pb``), added as the row ``sum c_v x_v >= floor``: HiGHS stops as
             soon as it finds a plan that cheap, and starts its bound there.
+        pass_bound: start the lazy rows from :func:`pass_level_bound` (exact either way).
     """
     if lazy_rows:
+        t0 = time.perf_counter()
+        lb = pass_level_bound(pb, 0.5 * time_limit) if pass_bound else 0.0
+
         def once(sub: CoverProblem, left: float, floor: float = -math.inf) -> SearchResult:
-            return solve_milp(sub, left, mip_rel_gap, presolve, lazy_rows=False, floor=floor)
-        return row_generation(pb, once, time_limit, 'milp', pass_floor=True)
+            r = solve_milp(sub, left, mip_rel_gap, presolve, lazy_rows=False, floor=floor)
+            if r.status == 'infeasible' and math.isfinite(floor):
+                # every plan of this restriction is cheaper than the floor (it has too few
+                # options left to reach it): solve it without; the floor stays a bound
+                left -= r.time
+                r = solve_milp(sub, max(left, 1e-3), mip_rel_gap, presolve, lazy_rows=False)
+            return r
+        res = row_generation(pb, once, time_limit - (time.perf_counter() - t0), 'milp',
+                             pass_floor=True, lower_bound=lb)
+        res.time = time.perf_counter() - t0
+        res.extra['pass_level_bound'] = lb
+        return res
     if not time_limit > 0:
         raise ValueError(f'time_limit must be > 0 s, got {time_limit!r}')
     if not 0.0 <= mip_rel_gap < 1.0:
@@ -89,3 +103,47 @@ def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 
                         extra={'message': res.message,
                                'mip_gap': float(getattr(res, 'mip_gap', 0.0) or 0.0),
                                'node_count': int(getattr(res, 'mip_node_count', 0) or 0)})
+
+
+def pass_level_bound(pb: CoverProblem, time_limit: float = 5.0) -> float:
+    """A lower bound (s) of the fixed costs (setups and passes, contact excluded) of every plan.
+
+    A plan's fixed cost is sum over its options of t_s(pose) + t_r L >= t_s_min n_1 + t_r
+    sum_L n_L, n_L = options with at least L passes. The elements needing >= L passes can only
+    be covered by such options, one per pose, so n_L >= tau_L, the fewest poses whose options of
+    level >= L cover them (a unit-cost cover, solved exactly by branch-and-bound with lazy rows;
+    its lower bound is used if the time runs out). The MILP's LP relaxation is much weaker on
+    large instances: it lets every setup be fractional, while the tau_L are integers.
+    """
+    from cleaning_cell.core.cost_model import CostModel, build_cover_problem  # noqa: PLC0415
+    from cleaning_cell.core.setup_search import branch_and_bound  # noqa: PLC0415
+
+    if pb.n_elements == 0 or pb.n_options == 0:
+        return 0.0
+    t0 = time.perf_counter()
+    t_s = float(pb.pose_setup_time[np.unique(pb.option_pose)].min())
+    unit = CostModel(setup_time=1.0, tool_width=1.0, tool_speed=1.0, reposition_time=0.0)
+    total = 0.0
+    levels = np.unique(pb.element_passes)
+    for L in range(1, int(levels.max()) + 1):
+        elems = np.flatnonzero(pb.element_passes >= L)
+        opts = np.flatnonzero(pb.option_level >= L)
+        if not elems.size:
+            break
+        # per pose, the union of its options of level >= L (an option's cover lies within it)
+        opts = opts[np.argsort(pb.option_pose[opts], kind='stable')]
+        pose = pb.option_pose[opts]
+        starts = np.flatnonzero(np.r_[True, pose[1:] != pose[:-1]])
+        cover = np.logical_or.reduceat(pb.option_cover[np.ix_(opts, elems)], starts, axis=0)
+        sub = build_cover_problem(cover, np.ones(elems.size), np.ones(elems.size, np.int64),
+                                  unit)
+        if sub.uncoverable.size:
+            return 0.0                                      # infeasible: nothing to bound
+        left = time_limit - (time.perf_counter() - t0)
+        if left <= 0:
+            break
+        r = branch_and_bound(sub, left, lazy_rows=True)
+        tau = (r.cost if r.proved else r.lower_bound) - sub.contact_total
+        tau = math.ceil(tau - 1e-6) if math.isfinite(tau) else 0
+        total += pb.reposition_time * tau + (t_s * tau if L == 1 else 0.0)
+    return total

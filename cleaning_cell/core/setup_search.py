@@ -663,7 +663,7 @@ def _map_options(pb: CoverProblem, sub: CoverProblem, idx: NDArray[np.int64],
 def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResult],
                    time_limit: float, solver: str, n_add: int = 12,
                    use_cutoff: bool = False, pass_floor: bool = False,
-                   warm_start: bool = False) -> SearchResult:
+                   warm_start: bool = False, lower_bound: float = 0.0) -> SearchResult:
     """Solve ``pb`` exactly by solving restrictions to growing element sets (lazy rows).
 
     Each round solves the problem over the current elements (options dominated there removed);
@@ -687,7 +687,7 @@ def row_generation(pb: CoverProblem, solve_restricted: Callable[..., SearchResul
     rows = initial_rows(pb, pk)
     best: list[int] | None = None
     best_cost = math.inf
-    lb_fixed = 0.0
+    lb_fixed = max(0.0, float(lower_bound))   # a known bound of the fixed costs (no contact)
     n_exp = 0
     rounds = 0
     prev: list[int] = []
