@@ -17,8 +17,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import Bounds, LinearConstraint, milp
 
-from cleaning_cell.core.cost_model import CoverProblem
-from cleaning_cell.core.setup_search import SearchResult, relative_gap, row_generation
+from cleaning_cell.core.cost_model import CostModel, CoverProblem, build_cover_problem
+from cleaning_cell.core.setup_search import (
+    SearchResult,
+    branch_and_bound,
+    relative_gap,
+    row_generation,
+)
 
 
 def solve_milp(pb: CoverProblem, time_limit: float = 10.0, mip_rel_gap: float = 0.0,
@@ -115,9 +120,6 @@ def pass_level_bound(pb: CoverProblem, time_limit: float = 5.0) -> float:
     its lower bound is used if the time runs out). The MILP's LP relaxation is much weaker on
     large instances: it lets every setup be fractional, while the tau_L are integers.
     """
-    from cleaning_cell.core.cost_model import CostModel, build_cover_problem  # noqa: PLC0415
-    from cleaning_cell.core.setup_search import branch_and_bound  # noqa: PLC0415
-
     if pb.n_elements == 0 or pb.n_options == 0:
         return 0.0
     t0 = time.perf_counter()
