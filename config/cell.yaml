@@ -52,3 +52,5 @@ reachability:
   exact_seeds: 12                    # random restarts of the numerical IK (plus the home pose)
   exact_position_tol: 1.0e-4         # m
   exact_seed: 3                      # RNG seed for restarts
+  joint_margin_deg: 5.0              # every joint kept this far inside its limits: reachability
+                                     # (fast and exact) and the contact-path IK

@@ -112,7 +112,9 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         jump_ratio=traj.get_float('ik.jump_ratio', lo=0.0, hi=20.0),
         max_iterations=traj.get_int('ik.max_iterations', lo=1, hi=1000),
         restarts=traj.get_int('ik.restarts', lo=0, hi=100),
-        seed=traj.get_int('ik.seed'))
+        seed=traj.get_int('ik.seed'),
+        limit_margin=float(np.radians(cell.get_float('reachability.joint_margin_deg', 5.0,
+                                                     lo=0.0, hi=30.0))))
     vel = np.degrees(arm_velocity_limits(cell, 'cleaner'))
     return TrajectorySettings(
         raster=raster, track=track,
