@@ -19,6 +19,9 @@ arms:
   ik_orientation_tol_deg: 0.5
   ik_max_iterations: 200
   ik_damping: 1.0e-4               # damped least squares lambda^2
+  leave_distance: 0.05             # m; a motion that starts in collision may go on while its
+                                   #   contacts clear within this much flange travel ...
+  leave_deepen_tolerance: 0.001    # m; ... none getting deeper than at its start by more
   # the arms start at robots.<arm>.home of cell.yaml (override here with start.<arm>)
 
 table:

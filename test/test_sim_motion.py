@@ -179,3 +179,118 @@ def test_stop_aborts(cell):
     moved = cell.joint_positions('holder')
     assert 0.0 < abs(moved[6] - q0[6]) < 0.2
     assert cell.move_joints('holder', names, [1.0], [q0]).ok
+
+
+# ------------------------------------------------------------------ leaving a contact (issue 11)
+
+def arm_in_part(cell):
+    """(q0, q_in, q_far): the cleaner's free start q0, q_in a few mm into the part along the
+    joint segment q0 -> q_far on which an arm link (not the tool) first touches the part."""
+    w = cell.world
+    a = w.arms['cleaner']
+    q0 = cell.joint_positions('cleaner')
+    rng = np.random.default_rng(3)
+    try:
+        for _ in range(2000):
+            q_far = rng.uniform(a.lower * 0.9, a.upper * 0.9)
+            for s in np.linspace(0.0, 1.0, 201)[1:]:
+                cell.set_joints('cleaner', q0 + s * (q_far - q0))
+                hits = w.contacts(False, cell.settings.face_band, 'cleaner')
+                if hits:
+                    break
+            if not hits or not all(h.startswith('part touches cleaner arm') for h in hits):
+                continue
+            # a few steps further in: a real penetration, still only arm links in the part
+            q_in = q0 + min(s + 0.01, 1.0) * (q_far - q0)
+            cell.set_joints('cleaner', q_in)
+            hits = w.contacts(False, cell.settings.face_band, 'cleaner')
+            if hits and all(h.startswith('part touches cleaner arm') for h in hits) \
+                    and min(hits.values()) < -0.002:
+                return q0, q_in, q_far
+    finally:
+        cell.set_joints('cleaner', q0)
+    raise AssertionError('no arm-part contact found')
+
+
+def test_motion_starting_in_arm_part_contact_may_back_out(cell):
+    q0, q_in, q_far = arm_in_part(cell)
+    names = cell.joint_names('cleaner')
+    try:
+        cell.set_joints('cleaner', q_in)
+        assert cell.world.collisions(False, cell.settings.face_band)
+        res = cell.move_joints('cleaner', names, [2.0], [q0])          # back the way it came
+        assert res.ok, res
+        np.testing.assert_allclose(cell.joint_positions('cleaner'), q0, atol=1e-3)
+        assert not cell.world.collisions(False, cell.settings.face_band)
+    finally:
+        cell.set_joints('cleaner', q0)
+
+
+def test_motion_starting_in_contact_that_goes_deeper_is_aborted(cell):
+    q0, q_in, q_far = arm_in_part(cell)
+    names = cell.joint_names('cleaner')
+    try:
+        cell.set_joints('cleaner', q_in)
+        deeper = q_in + 0.1 * (q_far - q0)
+        res = cell.move_joints('cleaner', names, [2.0], [deeper])
+        assert res.outcome == 'aborted' and res.reason.startswith('collision:'), res
+        assert 'part touches cleaner arm' in res.reason, res
+        assert res.duration < 1.0, res
+    finally:
+        cell.set_joints('cleaner', q0)
+
+
+def test_motion_that_leaves_a_contact_then_hits_again_is_aborted(cell):
+    q0, q_in, q_far = arm_in_part(cell)
+    names = cell.joint_names('cleaner')
+    try:
+        cell.set_joints('cleaner', q_in)
+        res = cell.move_joints('cleaner', names, [2.0, 4.0], [q0, q_in])   # out, then back in
+        assert res.outcome == 'aborted' and res.reason.startswith('collision:'), res
+        assert 'part touches cleaner arm' in res.reason, res
+        assert 2.0 < res.duration < 4.0
+    finally:
+        cell.set_joints('cleaner', q0)
+
+
+def test_tool_pressed_into_the_part_may_lift_off_but_not_press_deeper(cell, mesh):
+    from cleaning_cell.core.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.sim.motion import solve_tcp_ik  # noqa: PLC0415
+
+    q0 = cell.joint_positions('cleaner')
+    names = cell.joint_names('cleaner')
+    P = contact_poses(cell, mesh)[10]
+    robot = cell.robots['cleaner']
+
+    def at(depth):
+        q, ok = solve_tcp_ik(robot, P @ make_transform((0.0, 0.0, depth)), q0)
+        assert ok
+        return q
+    q_in, q_deep, q_up = at(0.004), at(0.015), at(-0.04)
+    try:
+        cell.set_joints('cleaner', q_in)
+        assert 'tool touches part outside a contact path' in cell.world.collisions(
+            False, cell.settings.face_band)
+        res = cell.move_joints('cleaner', names, [1.0], [q_deep])
+        assert res.outcome == 'aborted' and 'deeper than at the start' in res.reason, res
+        cell.set_joints('cleaner', q_in)
+        res = cell.move_joints('cleaner', names, [1.0], [q_up])
+        assert res.ok, res
+        go_home(cell, 'cleaner', q0)
+    finally:
+        cell.set_joints('cleaner', q0)
+
+
+def test_holder_moves_while_the_cleaner_touches_the_part(cell):
+    """The issue's freeze: the cleaner's arm in the part stopped every command of either arm."""
+    q0, q_in, _ = arm_in_part(cell)
+    h0 = cell.joint_positions('holder')
+    names = cell.joint_names('cleaner')
+    try:
+        cell.set_joints('cleaner', q_in)
+        res = cell.move_joints('holder', cell.joint_names('holder'), [1.0], [h0])  # "home"
+        assert res.ok, res
+        res = cell.move_joints('cleaner', names, [2.0], [q0])
+        assert res.ok, res
+    finally:
+        cell.set_joints('cleaner', q0)

@@ -17,7 +17,7 @@ from cleaning_cell.config import Config
 from cleaning_cell.core.robots import RobotModel
 from cleaning_cell.core.transforms import invert, make_transform
 from cleaning_cell.sim.abrasion import AbrasionModel, ProcessParams, StainState
-from cleaning_cell.sim.world import SimWorld
+from cleaning_cell.sim.world import SimWorld, describe
 
 Guard = Callable[[], contextlib.AbstractContextManager]
 StopFlag = Callable[[], bool]
@@ -67,6 +67,8 @@ class MotionSettings:
     approach_speed: float
     free_speed_scale: float
     contact_start_tolerance: float
+    leave_distance: float = 0.05
+    leave_deepen_tolerance: float = 0.001
 
     @classmethod
     def from_config(cls, sim: Config) -> MotionSettings:
@@ -91,7 +93,10 @@ class MotionSettings:
             approach_distance=sim.get_float('contact.approach_distance', lo=0.0, hi=0.5),
             approach_speed=sim.get_float('contact.approach_speed', lo=1e-3, hi=1.0),
             free_speed_scale=sim.get_float('contact.free_speed_scale', lo=0.01, hi=1.0),
-            contact_start_tolerance=sim.get_float('contact.start_tolerance', lo=0.0, hi=0.1))
+            contact_start_tolerance=sim.get_float('contact.start_tolerance', lo=0.0, hi=0.1),
+            leave_distance=sim.get_float('arms.leave_distance', 0.05, lo=0.0, hi=1.0),
+            leave_deepen_tolerance=sim.get_float('arms.leave_deepen_tolerance', 0.001,
+                                                 lo=0.0, hi=0.05))
 
 
 # ---------------------------------------------------------------------------- inverse kinematics
@@ -262,16 +267,22 @@ class Runner:
         """Track the piecewise-linear joint path (t (K,), Q (K, 7)). Returns (reason or '',
         simulated duration).
 
-        tool_face_allowed: tool-face contact with the part is no collision; None: allowed only
-        while the tool is leaving a face contact it started in (lift-off after a contact path).
+        tool_face_allowed: tool-face contact with the part is no collision (None: False).
+
+        A motion that starts in collision (the moving arm or its tool touching the part, the
+        other arm or the table) may leave it, as a real arm in contact can back away: while
+        the contacts it started in persist, it goes on as long as no new pair touches, no
+        pair gets deeper than at the start (by more than ``leave_deepen_tolerance``) and the
+        flange has moved less than ``leave_distance``; once clear, any contact stops it.
         """
         self._wall0 = None
-        leaving = False
-        if tool_face_allowed is None:
-            tool_face_allowed = False
-            with self.guard():
-                if not self.world.collisions(True, self.s.face_band):
-                    leaving = bool(self.world.collisions(False, self.s.face_band))
+        face_ok = bool(tool_face_allowed)
+        band = self.s.face_band
+        with self.guard():
+            start = self.world.contacts(face_ok, band, arm)
+            p_prev = self.world.flange_pose(arm)[:3, 3]
+        leaving = bool(start)
+        travel = 0.0
         dt = self.s.dt
         n = max(1, int(math.ceil((t[-1] - t[0]) / dt - 1e-9)))
         seg_v = np.diff(Q, axis=0) / np.diff(t)[:, None] if len(t) > 1 else np.zeros((1, 7))
@@ -287,14 +298,42 @@ class Runner:
                      if len(t) > 1 else Q[0])
                 last = i == n or len(t) == 1
                 self.drive(arm, q, np.zeros(7) if last else seg_v[k])
-                if i % self.s.collision_every == 0 or i == n:
-                    hit = self.collision(tool_face_allowed or leaving, arm)
-                    if hit:
-                        self.hold(arm)
-                        return hit, self.time - t0
-                    if leaving and not self.world.collisions(False, self.s.face_band):
-                        leaving = False     # off the part: from now on any touch counts
+                if i % self.s.collision_every != 0 and i != n:
+                    continue
+                if not leaving:
+                    hit = self.collision(face_ok, arm)
+                else:
+                    p_now = self.world.flange_pose(arm)[:3, 3]
+                    travel += float(np.linalg.norm(p_now - p_prev))
+                    p_prev = p_now
+                    now = self.world.contacts(face_ok, band, arm)
+                    hit = self._leaving_problem(start, now, travel)
+                    leaving = bool(now)     # clear: from now on any touch counts
+                if hit:
+                    self.hold(arm)
+                    return hit, self.time - t0
         return '', self.time - t0
+
+    def _leaving_problem(self, start: dict[str, float], now: dict[str, float],
+                         travel: float) -> str | None:
+        """Why a motion that started in the contacts ``start`` must stop with the contacts
+        ``now`` after ``travel`` m of flange travel (None: it may go on)."""
+        band = self.s.face_band
+        new = [d for d in now if d not in start]
+        if new:
+            return 'collision: ' + '; '.join(describe(d, now[d], band) for d in new)
+        tol = self.s.leave_deepen_tolerance
+        deeper = [d for d in now if now[d] < start[d] - tol]
+        if deeper:
+            return 'collision: ' + '; '.join(
+                f'{describe(d, now[d], band)} deeper than at the start of the motion '
+                f'({-now[d] * 1000:.1f} mm > {-start[d] * 1000:.1f} mm)' for d in deeper)
+        if now and travel > self.s.leave_distance:
+            return 'collision: ' + '; '.join(describe(d, now[d], band) for d in now) + (
+                f' (in contact since the start of the motion: not clear after '
+                f'{travel * 1000:.0f} mm of flange travel, limit '
+                f'{self.s.leave_distance * 1000:.0f} mm)')
+        return None
 
 
 @dataclass

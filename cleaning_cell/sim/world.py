@@ -19,6 +19,15 @@ from cleaning_cell.sim.stain_texture import StainTexture
 
 ARMS = ('holder', 'cleaner')
 URDF_JOINTS = tuple(f'lbr_iiwa_joint_{i}' for i in range(1, 8))
+TOOL_SIDE = 'tool side touches part behind the tool face'   # a contacts() key
+
+
+def describe(desc: str, dist: float, face_band: float) -> str:
+    """The message of one contacts() entry (the tool-side contact names its depth)."""
+    if desc == TOOL_SIDE:
+        return (f'tool side touches part {(face_band - dist) * 1000:.1f} mm behind the '
+                f'tool face')
+    return desc
 
 
 def resolve_urdf(spec: str) -> str:
@@ -312,8 +321,21 @@ class SimWorld:
         contacts, the part decimated), part-table, tool-table and tool-part (full mesh; outside
         the tool face when ``tool_face_allowed``, else any contact). ``moving``: only the
         pairs that can change when that arm alone moves."""
+        return [describe(desc, dist, face_band)
+                for desc, dist in self.contacts(tool_face_allowed, face_band, moving).items()]
+
+    def contacts(self, tool_face_allowed: bool, face_band: float,
+                 moving: str | None = None) -> dict[str, float]:
+        """The collisions of :meth:`collisions` with their signed distance (m, <= 0; more
+        negative = deeper): PyBullet's closest-point distance of the pair, the depth of the part
+        hull or the tool rim below the table top, the depth of the deepest part vertex inside
+        the tool cylinder (behind the tool face band when ``tool_face_allowed``)."""
         c = self.client
-        out = []
+        out: dict[str, float] = {}
+
+        def add(desc: str, dist: float) -> None:
+            out[desc] = min(out.get(desc, 0.0), float(dist))
+
         if moving == 'cleaner':
             cleaner = self.arms['cleaner'].body
             pairs = [ab for ab in self._pairs if cleaner in ab or self.tool in ab]
@@ -323,22 +345,22 @@ class SimWorld:
             for pt in p.getClosestPoints(a, b, 0.0, physicsClientId=c):
                 if pt[8] > 0.0 or (a, pt[3], b, pt[4]) in self._allowed:
                     continue
-                desc = (f'{self.body_name(a, pt[3])} touches {self.body_name(b, pt[4])}')
-                if desc not in out:
-                    out.append(desc)
+                add(f'{self.body_name(a, pt[3])} touches {self.body_name(b, pt[4])}', pt[8])
         T_part = self.part_pose()
         if moving != 'cleaner':
             hull = self._hull_vertices @ T_part[:3, :3].T + T_part[:3, 3]
-            if self._over_table(hull).any():
-                out.append('part touches table')
+            under = self._over_table(hull)
+            if under.any():
+                add('part touches table', hull[under, 2].min())
         g = self.tool_geometry
         T_body = self.flange_pose('cleaner') @ g.T_flange_body
         axis, centre = T_body[:3, 2], T_body[:3, 3]
         ends = np.array([centre - axis * g.length / 2, centre + axis * g.length / 2])
         rim = ends.copy()
         rim[:, 2] -= g.radius * math.sqrt(max(0.0, 1.0 - axis[2] ** 2))
-        if self._over_table(rim).any():
-            out.append('tool touches table')
+        under = self._over_table(rim)
+        if under.any():
+            add('tool touches table', rim[under, 2].min())
         # tool-part: full-mesh vertices inside the tool cylinder (tool frame: z from -L to 0)
         T_tcp_part = invert(T_part) @ self.tcp_pose()
         centre_part = T_tcp_part[:3, 3] - T_tcp_part[:3, 2] * g.length / 2
@@ -351,10 +373,9 @@ class SimWorld:
             if inside.any():
                 deepest = float(-z[inside].min())
                 if not tool_face_allowed:
-                    out.append('tool touches part outside a contact path')
+                    add('tool touches part outside a contact path', -deepest)
                 elif deepest > face_band:
-                    out.append(f'tool side touches part {deepest * 1000:.1f} mm behind the '
-                               f'tool face')
+                    add(TOOL_SIDE, face_band - deepest)
         return out
 
     def _over_table(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
