@@ -1,0 +1,1 @@
+"""Collision model and free-space motion planning of the cell (§VI repositioning moves)."""
