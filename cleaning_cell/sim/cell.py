@@ -2,8 +2,14 @@
 call from several threads; what the sim_driver node and the tests use."""
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
+import tempfile
 import threading
+import zipfile
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,9 +31,27 @@ from cleaning_cell.sim.motion import (
 )
 from cleaning_cell.sim.world import ARMS, SimWorld
 
+STATE_VERSION = 1   # of the state files written by SimCell.save_state
+
+
+class StateFileError(ValueError):
+    """A state file that cannot be loaded; the message names the file and the problem."""
+
 
 def _never() -> bool:
     return False
+
+
+def mesh_hash(vertices: ArrayLike, faces: ArrayLike) -> str:
+    """SHA-256 (hex) of a triangle mesh: its faces (int64) and vertices (float32, so a mesh
+    rebuilt with last-bit float differences still matches)."""
+    h = hashlib.sha256()
+    F = np.ascontiguousarray(np.asarray(faces, np.int64))
+    V = np.ascontiguousarray(np.asarray(vertices, float).astype(np.float32))
+    h.update(np.array(F.shape + V.shape, np.int64).tobytes())
+    h.update(F.tobytes())
+    h.update(V.tobytes())
+    return h.hexdigest()
 
 
 def face_geometry(vertices: ArrayLike, faces: ArrayLike
@@ -59,6 +83,7 @@ class SimCell:
         self.cell = cell if cell is not None else load_config('cell.yaml')
         self.sim = sim if sim is not None else load_config('sim.yaml')
         self.lock = threading.RLock()
+        self.part_hash = mesh_hash(vertices, faces)
         self.world = SimWorld(self.cell, self.sim, vertices, faces, thickness)
         try:
             self._setup(vertices, faces, thickness)
@@ -205,6 +230,99 @@ class SimCell:
             self.runner.hold('cleaner')
         self.force = 0.0
         return res
+
+    # ------------------------------------------------------------------ persistence
+    def save_state(self, path: str | os.PathLike) -> None:
+        """Write the cell's physical state atomically to ``path`` (.npz): stain thickness (F,),
+        both arms' joints (7,), the simulated clock, the part's mesh hash and the format
+        version. Written to a temp file in the same folder, fsynced, then os.replace'd: a
+        crash leaves the old file or the new one, never a torn one. Raises OSError."""
+        with self.lock:
+            state = {'version': np.int64(STATE_VERSION),
+                     'part_hash': np.str_(self.part_hash),
+                     'thickness': self.stain.thickness.copy(),
+                     'q_holder': self.world.joint_positions('holder'),
+                     'q_cleaner': self.world.joint_positions('cleaner'),
+                     'sim_time': np.float64(self.time)}
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp',
+                                   dir=path.parent)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                np.savez(f, **state)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+        with contextlib.suppress(OSError):       # the rename itself durable
+            dfd = os.open(path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+
+    def load_state(self, path: str | os.PathLike) -> dict[str, float]:
+        """Restore a state written by :meth:`save_state`: thickness, joints, clock. Raises
+        StateFileError (naming the file and the problem) if the file is unreadable, of another
+        version, of another part, or holds bad values; nothing changes then. Returns a
+        summary (sim_time, stained triangle count)."""
+        name = str(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise StateFileError(f'state file {name}: not found') from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise StateFileError(f'state file {name}: not a readable .npz state file '
+                                 f'({exc})') from None
+        need = ('version', 'part_hash', 'thickness', 'q_holder', 'q_cleaner', 'sim_time')
+        missing = [k for k in need if k not in data]
+        if missing:
+            raise StateFileError(f'state file {name}: missing {missing}')
+        try:
+            version = int(data['version'])
+            part_hash = str(data['part_hash'])
+            sim_time = float(data['sim_time'])
+        except (TypeError, ValueError) as exc:
+            raise StateFileError(f'state file {name}: bad header ({exc})') from None
+        if version != STATE_VERSION:
+            raise StateFileError(f'state file {name}: version {version}, this driver reads '
+                                 f'version {STATE_VERSION}')
+        h = np.asarray(data['thickness'], float).reshape(-1)
+        n = len(self.stain.thickness)
+        if len(h) != n:
+            raise StateFileError(f'state file {name}: for a part of {len(h)} triangles, this '
+                                 f'part has {n}')
+        if part_hash != self.part_hash:
+            raise StateFileError(f'state file {name}: for another part (mesh hash '
+                                 f'{part_hash[:12]}..., this part {self.part_hash[:12]}...)')
+        if not (np.isfinite(h).all() and (h >= 0).all()):
+            raise StateFileError(f'state file {name}: thickness not finite and >= 0')
+        if not (np.isfinite(sim_time) and sim_time >= 0):
+            raise StateFileError(f'state file {name}: sim_time {sim_time!r} not >= 0')
+        qs = {}
+        for arm in ARMS:
+            q = np.asarray(data[f'q_{arm}'], float).reshape(-1)
+            a = self.world.arms[arm]
+            if q.shape != (7,) or not np.isfinite(q).all():
+                raise StateFileError(f'state file {name}: q_{arm} must be 7 finite angles')
+            if ((q < a.lower - 1e-6) | (q > a.upper + 1e-6)).any():
+                raise StateFileError(f'state file {name}: q_{arm} {np.round(q, 4).tolist()} '
+                                     f'outside the joint limits')
+            qs[arm] = np.clip(q, a.lower, a.upper)
+        with self.lock:
+            self.stain.thickness[:] = h
+            self.stain.version += 1
+            for arm in ARMS:
+                self.world.set_joints(arm, qs[arm])
+            self.world.sync_attached()
+            for arm in ARMS:
+                self.runner.hold(arm)
+            self.runner.time = sim_time
+        return {'sim_time': sim_time, 'stained': int((h > 0).sum())}
 
     def _on_force(self, force: float) -> None:
         self.force = force
