@@ -3,7 +3,8 @@ second and their agreement, for the iiwa and the Puma 560. Writes section 'reach
 
     python bench/reachability.py [--quick]
 
-Cases per robot (all in the robot base frame, tool tilt tolerance from config/cell.yaml):
+Cases per robot (all in the robot base frame, tool tilt tolerance and joint margin from
+config/cell.yaml, the same for fast and exact):
   sine      random setups of the synthetic sine part (surfaces.make_surface('sine'), 1.6 x 1.6 x
             0.5 m, 28,800 faces, 86,400 vertex checks per setup = one reachable_patches call):
             part origin x ~ U[0.2, 1.0] m, y ~ U[-0.6, 0.6] m, alpha ~ U[0, 2 pi), and z such that
@@ -44,7 +45,7 @@ from bench.report import markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
 from cleaning_cell.core.reachability import (  # noqa: E402
     cone_basis,
-    make_reachability,
+    joint_margin_from_config,
     reachability_from_config,
     reachable_patches,
 )
@@ -147,12 +148,13 @@ def compare(robot, fast, exact, P, A, n_exact, rng) -> dict:
 def run(quick: bool) -> str:
     cfg = load_config('cell.yaml')
     tol = cfg.get_float('tool.tilt_tolerance_deg')
+    margin_deg = float(np.degrees(joint_margin_from_config(cfg)))
     n_setups, n_boundary, n_exact, repeats = (4, 30000, 150, 3) if quick else (20, 90000, 2000, 5)
     mesh = make_surface('sine')
     rows, notes = [], []
     for arm in ('cleaner', 'puma560'):
         robot = load_robot(arm, cfg)
-        fast = make_reachability(robot, 'fast', tol)
+        fast = reachability_from_config(robot, cfg, method='fast')   # tilt, joint margin
         exact = reachability_from_config(robot, cfg, method='exact')
         rng = np.random.default_rng(SEED)
         setups = sine_setups(float(fast.shoulder[2]), n_setups, rng)
@@ -196,7 +198,8 @@ def run(quick: bool) -> str:
               'reachable (exact)', 'agreement', 'agreement*', 'FP', 'FP*', 'FN',
               'exact misses']
     body = ['## Reachability (`bench/reachability.py`' + (' --quick' if quick else '') + ')', '',
-            f'Tool tilt tolerance {tol:g} deg; {n_setups} sine setups per robot, '
+            f'Tool tilt tolerance {tol:g} deg, joint margin {margin_deg:g} deg (both tests); '
+            f'{n_setups} sine setups per robot, '
             f'{n_boundary:,} boundary points, exact IK on {n_exact} random checks per case '
             f'({cfg.get_int("reachability.exact_seeds")} random seeds + home, seed '
             f'{cfg.get_int("reachability.exact_seed")}); fast timings median of {repeats} runs. '

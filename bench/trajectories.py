@@ -30,7 +30,10 @@ from bench.report import machine, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
 from cleaning_cell.core.pass_planner import PassPlan, PassPlanner  # noqa: E402
 from cleaning_cell.core.pass_sets import pass_patch_sets  # noqa: E402
-from cleaning_cell.core.reachability import make_reachability, reachable_patches  # noqa: E402
+from cleaning_cell.core.reachability import (  # noqa: E402
+    reachability_from_config,
+    reachable_patches,
+)
 from cleaning_cell.core.robots import load_robot  # noqa: E402
 from cleaning_cell.core.stain import stain_for  # noqa: E402
 from cleaning_cell.core.surfaces import make_surface  # noqa: E402
@@ -67,7 +70,7 @@ def synthetic_case(name: str, cleaner):
     stain = stain_for(name, mesh)
     T = make_transform(SYNTHETIC[name])
     stained = np.flatnonzero(stain > 0)
-    reach = make_reachability(cleaner, 'fast', 10.0)
+    reach = reachability_from_config(cleaner, load_config('cell.yaml'), method='fast')  # margin
     ok = reachable_patches(reach, invert(cleaner.T_world_base) @ T, mesh.vertices, mesh.faces,
                            mesh.face_normals, stained)
     ids = stained[ok]

@@ -104,13 +104,15 @@ def test_every_pass_covers_99_percent_of_its_target(name, cleaner):
     mesh = make_surface(name)
     stain = stain_for(name, mesh)
     T = make_transform(PLACEMENTS[name])
-    reach = make_reachability(cleaner, 'fast', 10.0)
+    planner = PassPlanner(mesh, cleaner)
+    # the patches the setup planner would assign: same joint margin as the path IK
+    reach = make_reachability(cleaner, 'fast', 10.0,
+                              joint_margin=planner.settings.track.limit_margin)
     stained = np.flatnonzero(stain > 0)
     ok = reachable_patches(reach, invert(cleaner.T_world_base) @ T, mesh.vertices, mesh.faces,
                            mesh.face_normals, stained)
     ids = stained[ok]
     assert ids.size > 100
-    planner = PassPlanner(mesh, cleaner)
     sets = pass_patch_sets(ids, stain[ids])
     assert len(sets) == 3
     for k, target in enumerate(sets, start=1):

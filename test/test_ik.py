@@ -105,3 +105,32 @@ def test_invalid_inputs_raise_value_error(robot):
     bad[0, 0] = 2.0
     with pytest.raises(ValueError, match='not a rotation matrix'):
         solve_pose_ik(robot, bad)
+
+
+def test_tool_ik_with_a_margin_stays_inside_it(robot):
+    m = np.radians(5.0)
+    rng = np.random.default_rng(9)
+    lo, hi = robot.lower + m, robot.upper - m
+    for _ in range(6):
+        q_true = rng.uniform(lo + 0.1, hi - 0.1)
+        T = fk_tcp(robot, q_true)
+        res = solve_tool_ik(robot, T[:3, 3], T[:3, 2], np.radians(10), margin=m)
+        assert res.success, res
+        assert np.all(res.q >= lo) and np.all(res.q <= hi)
+    S = seed_configurations(robot, 20, 3, q_seed=robot.upper, margin=m)
+    assert np.all(S > lo) and np.all(S < hi)
+    with pytest.raises(ValueError, match='margin must be'):
+        solve_tool_ik(robot, T[:3, 3], T[:3, 2], 0.1, margin=-1.0)
+
+
+def test_tool_ik_margin_rejects_a_pose_reachable_only_near_a_limit():
+    """iiwa q4 fixes the shoulder-wrist distance: 1.5 deg from its limit needs margin < 1.5."""
+    iiwa = load_robot('cleaner')
+    q = iiwa.home.copy()
+    q[3] = -(iiwa.upper[3] - np.radians(1.5))
+    T = fk_tcp(iiwa, q)
+    assert solve_tool_ik(iiwa, T[:3, 3], T[:3, 2], 0.0, q_seed=q, seeds=2).success
+    res = solve_tool_ik(iiwa, T[:3, 3], T[:3, 2], 0.0, q_seed=q, seeds=2,
+                        margin=np.radians(5.0))
+    assert not res.success
+    assert np.all(np.abs(res.q[3]) <= iiwa.upper[3] - np.radians(5.0) + 1e-12)

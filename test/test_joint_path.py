@@ -13,7 +13,7 @@ from cleaning_cell.core.joint_path import (
     retime_start,
     time_path,
 )
-from cleaning_cell.core.pass_planner import PassPlanner, grasp_from_config
+from cleaning_cell.core.pass_planner import PassPlanner, grasp_from_config, settings_from_config
 from cleaning_cell.core.pass_sets import pass_patch_sets
 from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.stain import stain_for
@@ -188,3 +188,60 @@ def test_unreachable_patches_are_reported_by_id(cleaner):
     done = np.vstack([m.segment.points for m in plan.contacts])
     d_un = np.linalg.norm(c[un][:, None] - done[None], axis=2).min(axis=1)
     assert d_un.min() > planner.settings.raster.footprint_radius
+
+
+# --- joint-limit margin --------------------------------------------------------------------
+
+def clearance(robot, Q):
+    """(K,) rad: each row's smallest distance to a joint limit."""
+    Q = np.atleast_2d(Q)
+    return np.min(np.minimum(Q - robot.lower, robot.upper - Q), axis=1)
+
+
+def q4_sweep(cleaner, last_deg=-119.0, n=20):
+    """FK poses of home with q4 swept from -100 deg to ``last_deg`` (limit -120 deg): |q4| is
+    fixed by the shoulder-wrist distance, so the last waypoints need the margin band."""
+    Q = np.tile(cleaner.home, (n, 1))
+    Q[:, 3] = np.radians(np.linspace(-100.0, last_deg, n))
+    return Q, np.array([cleaner.fk(q) for q in Q])
+
+
+def test_path_ik_keeps_the_margin_and_stops_where_only_the_margin_band_reaches(cleaner):
+    m = np.radians(5.0)
+    Q, T = q4_sweep(cleaner)
+    free = PathIk(cleaner, TrackSettings(limit_margin=0.0)).track(T, q_start=Q[0])
+    assert free.ok.all()                                     # margin 0: all reached
+    ik = PathIk(cleaner, TrackSettings(limit_margin=m))
+    tr = ik.track(T, q_start=Q[0])
+    assert clearance(cleaner, tr.q).min() >= m - 1e-12       # every solution, even failures
+    beyond = np.degrees(Q[:, 3]) < -115.0 - 1e-9             # |q4| > 120 - 5 deg
+    assert tr.ok[~beyond].all() and not tr.ok[beyond].any()
+    assert not ik.reachable(T)[beyond].any()                 # the analytic test agrees
+
+
+def test_path_ik_solutions_and_witness_seeds_respect_the_margin(cleaner):
+    m = np.radians(5.0)
+    ik = PathIk(cleaner, TrackSettings(limit_margin=m, restarts=3))
+    assert ik.reach.joint_margin == m
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(cleaner.lower + 0.05, cleaner.upper - 0.05, size=(8, 7))
+    for q in Q:
+        T = cleaner.fk(q)
+        for w in ik._witness(T):                             # swivel mid-arc, inside margin
+            assert clearance(cleaner, w)[0] >= m - 1e-9
+        q_sol, _, _, ok = ik.solve_restarts(T, cleaner.home)
+        assert clearance(cleaner, q_sol)[0] >= m - 1e-12
+    # restarts: the most central first, deterministically
+    c = ik.clearance(ik._restart_q)
+    assert np.all(np.diff(c) <= 0)
+    assert_allclose(PathIk(cleaner, ik.settings)._restart_q, ik._restart_q)
+
+
+def test_margin_comes_from_cell_yaml(cleaner):
+    from cleaning_cell.config import load_config
+
+    m = np.radians(load_config('cell.yaml').get_float('reachability.joint_margin_deg'))
+    assert settings_from_config().track.limit_margin == pytest.approx(m)
+    assert TrackSettings().limit_margin == pytest.approx(np.radians(5.0))
+    axis_test, cone_test = reachability_pair(cleaner, np.radians(9.0))
+    assert axis_test.joint_margin == cone_test.joint_margin == TrackSettings().limit_margin

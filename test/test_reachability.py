@@ -289,3 +289,97 @@ def test_reachable_patches_rejects_bad_meshes(iiwa):
         reachable_patches(reach, np.eye(4), V, F, N, patch_ids=[40])
     with pytest.raises(ValueError, match=r'faces index vertices outside \[0, 25\)'):
         reachable_patches(reach, np.eye(4), V, F + 20, N)
+
+
+# --- joint-limit margin --------------------------------------------------------------------
+
+MARGIN = np.radians(5.0)
+
+
+def clearance(robot, Q):
+    """(K,) rad: each row's smallest distance to a joint limit."""
+    Q = np.atleast_2d(Q)
+    return np.min(np.minimum(Q - robot.lower, robot.upper - Q), axis=1)
+
+
+def test_margin_witnesses_stay_the_margin_inside_every_limit(robot):
+    fast = make_reachability(robot, 'fast', TOL, joint_margin=MARGIN)
+    rng = np.random.default_rng(11)
+    P, Z, _ = fk_targets(robot, 400, rng)
+    A = tilted(Z, rng.uniform(0, fast.tol, len(P)), rng)
+    ok, Q = fast.witness(P, A)
+    assert ok.mean() > 0.9
+    assert clearance(robot, Q[ok]).min() >= MARGIN - 1e-9
+    assert np.isnan(Q[~ok]).all()
+    # the margin only removes points: everything reachable with it is reachable without
+    assert not (fast.check(P, A) & ~make_reachability(robot, 'fast', TOL).check(P, A)).any()
+
+
+def test_iiwa_joints_1_3_5_near_their_limits_still_never_block(iiwa):
+    """q1, q3, q5 at 167 deg (inside the 5-degree margin band of 170): the flips q + pi land
+    inside [lo + m, hi - m], so the pose stays reachable and the witness is clear of it."""
+    fast = make_reachability(iiwa, 'fast', 0.0, joint_margin=MARGIN)
+    rng = np.random.default_rng(2)
+    Q = rng.uniform(iiwa.lower + 0.2, iiwa.upper - 0.2, size=(60, 7))
+    Q[:, 1] = rng.uniform(0.3, 1.5, 60)
+    Q[:, 3] = rng.uniform(0.5, 1.5, 60)
+    Q[:, 5] = rng.uniform(0.3, 1.5, 60)
+    for j in (0, 2, 4):
+        Q[:, j] = np.radians(167.0) * np.sign(rng.uniform(-1, 1, 60))
+    T = np.array([iiwa.fk(q) for q in Q])
+    ok, W = fast.witness(T[:, :3, 3], T[:, :3, 2])
+    assert ok.all()
+    assert clearance(iiwa, W).min() >= MARGIN - 1e-9
+
+
+def iiwa_pose_near_q4_limit(iiwa, within_deg):
+    q = iiwa.home.copy()
+    q[3] = -(iiwa.upper[3] - np.radians(within_deg))     # |q4| fixed by |W - S|: no swivel
+    T = iiwa.fk(q)
+    return T[:3, 3], T[:3, 2]
+
+
+def test_a_pose_only_within_3_deg_of_a_limit_needs_margin_0(iiwa):
+    p, z = iiwa_pose_near_q4_limit(iiwa, 1.5)
+    for kw in ({}, dict(seeds=4)):
+        method = 'exact' if kw else 'fast'
+        assert make_reachability(iiwa, method, 0.0, joint_margin=0.0, **kw).check(p, z)[0]
+        assert not make_reachability(iiwa, method, 0.0, joint_margin=MARGIN, **kw).check(p, z)[0]
+    # 8 deg inside the limit: reachable with the margin, and the witness keeps it
+    p, z = iiwa_pose_near_q4_limit(iiwa, 8.0)
+    ok, Q = make_reachability(iiwa, 'fast', 0.0, joint_margin=MARGIN).witness(p, z)
+    assert ok[0] and clearance(iiwa, Q)[0] >= MARGIN - 1e-9
+
+
+def test_iiwa_geometry_with_margin(iiwa):
+    g0, g5 = iiwa_geometry(iiwa), iiwa_geometry(iiwa, MARGIN)
+    assert_allclose([g5.q2max, g5.q4max, g5.q6max],
+                    np.array([g0.q2max, g0.q4max, g0.q6max]) - MARGIN)
+    assert g5.r_min > g0.r_min and g5.r_max == g0.r_max
+    with pytest.raises(ValueError, match='must span at least pi'):
+        iiwa_geometry(iiwa, np.radians(80.0))
+    with pytest.raises(ValueError, match='joint_margin must be'):
+        make_reachability(iiwa, 'fast', TOL, joint_margin=-0.1)
+
+
+def test_swivel_is_the_middle_of_the_feasible_arc():
+    from cleaning_cell.core.reach_iiwa import arc_middle
+
+    assert arc_middle(0.0, 1.0, 0.5, 1.0) == pytest.approx(0.25)
+    # one arc is the whole circle: the other's middle, also across +-pi
+    assert arc_middle(0.0, np.pi, 3.0, 0.5) == pytest.approx(3.0)
+    assert arc_middle(3.0, 0.5, -3.0, 0.5) % (2 * np.pi) == pytest.approx(np.pi)
+    assert arc_middle(0.0, 0.2, 2.0, 0.2) is None
+
+
+def test_margin_is_read_from_cell_yaml(iiwa, puma):
+    cfg = load_config('cell.yaml')
+    m = np.radians(cfg.get_float('reachability.joint_margin_deg'))
+    assert m == pytest.approx(MARGIN)
+    assert reachability_from_config(iiwa, cfg).joint_margin == pytest.approx(m)
+    assert reachability_from_config(puma, cfg).joint_margin == pytest.approx(m)
+    assert reachability_from_config(iiwa, cfg, method='exact').joint_margin == pytest.approx(m)
+    data = {'tool': {'tilt_tolerance_deg': 5.0},
+            'reachability': {'method': 'fast', 'joint_margin_deg': 2.0}}
+    assert reachability_from_config(iiwa, Config(data, 'x.yaml')).joint_margin == \
+        pytest.approx(np.radians(2.0))

@@ -54,11 +54,13 @@ def _unit(v: ArrayLike, what: str) -> NDArray[np.float64]:
 
 def seed_configurations(robot: RobotModel, n_random: int, rng_seed: int,
                         q_seed: ArrayLike | None = None,
-                        extra: ArrayLike | None = None) -> NDArray[np.float64]:
+                        extra: ArrayLike | None = None, margin: float = 0.0
+                        ) -> NDArray[np.float64]:
     """(K, nq) start points: q_seed (if any), extra rows, home, then n_random uniform in limits.
 
-    Every row is pulled strictly inside the limits.
+    Every row is pulled strictly inside the limits less ``margin`` (rad).
     """
+    lo, hi = robot.lower + margin, robot.upper - margin
     rows = []
     if q_seed is not None:
         rows.append(np.asarray(q_seed, float).reshape(1, -1))
@@ -66,11 +68,11 @@ def seed_configurations(robot: RobotModel, n_random: int, rng_seed: int,
         rows.append(np.asarray(extra, float).reshape(-1, robot.nq))
     rows.append(robot.home.reshape(1, -1))
     rng = np.random.default_rng(rng_seed)
-    rows.append(rng.uniform(robot.lower, robot.upper, size=(n_random, robot.nq)))
+    rows.append(rng.uniform(lo, hi, size=(n_random, robot.nq)))
     Q = np.vstack(rows)
     if Q.shape[1] != robot.nq:
         raise ValueError(f'seed configurations must have {robot.nq} columns, got {Q.shape}')
-    return np.clip(Q, robot.lower + _INSIDE, robot.upper - _INSIDE)
+    return np.clip(Q, lo + _INSIDE, hi - _INSIDE)
 
 
 class _Stop:
@@ -96,9 +98,11 @@ class _Stop:
 
 
 def _least_squares(residual, jac, q0: NDArray, robot: RobotModel, done_cost: float,
-                   max_nfev: int):
-    """Bounded least squares (scipy dogbox: fast on small problems with active bounds)."""
-    return least_squares(residual, q0, jac=jac, bounds=(robot.lower, robot.upper),
+                   max_nfev: int, margin: float = 0.0):
+    """Bounded least squares (scipy dogbox: fast on small problems with active bounds) inside
+    the joint limits less ``margin`` (rad)."""
+    return least_squares(residual, q0, jac=jac,
+                         bounds=(robot.lower + margin, robot.upper - margin),
                          method='dogbox', xtol=1e-12, ftol=1e-12, gtol=1e-12,
                          max_nfev=max_nfev, callback=_Stop(done_cost))
 
@@ -165,8 +169,9 @@ class _ToolProblem:
 def solve_tool_ik(robot: RobotModel, point: ArrayLike, axis: ArrayLike, tol: float,
                   q_seed: ArrayLike | None = None, seeds: int = 12, rng_seed: int = 3,
                   position_tol: float = 1e-4, extra_seeds: ArrayLike | None = None,
-                  max_nfev: int = 60) -> IkResult:
-    """TCP at ``point`` with the tool z axis within ``tol`` of ``axis``, any roll about it.
+                  max_nfev: int = 60, margin: float = 0.0) -> IkResult:
+    """TCP at ``point`` with the tool z axis within ``tol`` of ``axis``, any roll about it,
+    every joint at least ``margin`` (rad) inside its limits.
 
     Args:
         point: (3,) TCP target in the robot base frame, m.
@@ -174,6 +179,7 @@ def solve_tool_ik(robot: RobotModel, point: ArrayLike, axis: ArrayLike, tol: flo
         tol: tilt tolerance, rad (>= 0).
         q_seed: (nq,) tried first; then extra_seeds (K, nq), home, ``seeds`` random in limits.
         position_tol: success threshold on the position error, m.
+        margin: rad, >= 0 and less than half of every joint's range.
 
     Returns the first successful IkResult, or the best failure (least residual).
     """
@@ -183,14 +189,18 @@ def solve_tool_ik(robot: RobotModel, point: ArrayLike, axis: ArrayLike, tol: flo
     a = _unit(axis, 'axis')
     if not np.isfinite(tol) or tol < 0:
         raise ValueError(f'tol must be >= 0 rad, got {tol!r}')
+    margin = float(margin)
+    if not np.isfinite(margin) or margin < 0 or np.any(robot.upper - robot.lower <= 2 * margin):
+        raise ValueError(f'margin must be >= 0 rad and leave every joint a range, got {margin!r}')
+    lo, hi = robot.lower + margin, robot.upper - margin
     prob = _ToolProblem(robot, p, a, float(tol))
     done = 0.5 * (0.1 * position_tol) ** 2   # cost = 0.5 |residual|^2
     best: IkResult | None = None
     best_cost = np.inf
-    starts = seed_configurations(robot, seeds, rng_seed, q_seed, extra_seeds)
+    starts = seed_configurations(robot, seeds, rng_seed, q_seed, extra_seeds, margin)
     for k, q0 in enumerate(starts, start=1):
-        sol = _least_squares(prob.residual, prob.jac, q0, robot, done, max_nfev)
-        q = np.clip(sol.x, robot.lower, robot.upper)
+        sol = _least_squares(prob.residual, prob.jac, q0, robot, done, max_nfev, margin)
+        q = np.clip(sol.x, lo, hi)
         prob.residual(q)
         err = float(np.linalg.norm(prob.p - p))
         tilt = prob.tilt()

@@ -25,10 +25,14 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.core.ik import IkResult, solve_pose_ik
-from cleaning_cell.core.reachability import Reachability, make_reachability
+from cleaning_cell.core.reachability import Reachability, make_reachability, margin_limits
 from cleaning_cell.core.robots import RobotModel
 from cleaning_cell.core.tool_path import smooth_normals
 from cleaning_cell.core.transforms import invert
+
+#: rad, the default joint-limit margin of path IK (config: cell.yaml
+#: ``reachability.joint_margin_deg``).
+DEFAULT_LIMIT_MARGIN = float(np.radians(5.0))
 
 
 @dataclass(frozen=True)
@@ -45,9 +49,11 @@ class TrackSettings:
         jump_ratio: rad of joint change allowed per rad of tool-axis change on top of it.
         max_iterations: damped least-squares iterations per waypoint (restarts get 3x).
         damping: lambda^2 of the damped least squares.
-        limit_margin: rad kept inside the joint limits.
+        limit_margin: rad kept inside the joint limits (cell.yaml
+            ``reachability.joint_margin_deg``; the witness seeds use the same margin).
         limit_gain: gain of the null-space step away from the joint limits (gradient of
-            sum(u^4), u = joint position scaled to [-1, 1] over its range).
+            sum(u^4), u = joint position scaled to [-1, 1] over the range less the margin):
+            the redundancy (iiwa elbow swivel) is spent on the joints' margin.
         restarts: random restart configurations tried when tracking is lost.
         seed: RNG seed of the restarts.
     """
@@ -60,7 +66,7 @@ class TrackSettings:
     jump_ratio: float = 3.0
     max_iterations: int = 40
     damping: float = 1e-5
-    limit_margin: float = 0.02
+    limit_margin: float = DEFAULT_LIMIT_MARGIN
     limit_gain: float = 0.02
     restarts: int = 8
     seed: int = 0
@@ -92,16 +98,26 @@ class PathIk:
         self.robot = robot
         self.settings = settings or TrackSettings()
         s = self.settings
-        self.lo = robot.lower + s.limit_margin
-        self.hi = robot.upper - s.limit_margin
-        self._mid = 0.5 * (robot.lower + robot.upper)
-        self._half = 0.5 * (robot.upper - robot.lower)
+        self.lo, self.hi = margin_limits(robot, s.limit_margin)
+        self._mid = 0.5 * (self.lo + self.hi)
+        self._half = np.maximum(0.5 * (self.hi - self.lo), 1e-9)
         self._rng = np.random.default_rng(s.seed)
-        self._restart_q = self._rng.uniform(self.lo, self.hi, size=(s.restarts, robot.nq))
+        Q = self._rng.uniform(self.lo, self.hi, size=(s.restarts, robot.nq))
+        # most central first (stable sort: deterministic), so the first converged restart
+        # tends to be the one with the largest joint margin
+        self._restart_q = Q[np.argsort(-self.clearance(Q), kind='stable')]
         try:   # the exact single-direction analytic test (tilt 0), for witness seeds
-            self.reach: Reachability | None = make_reachability(robot, 'fast', 0.0)
+            self.reach: Reachability | None = make_reachability(robot, 'fast', 0.0,
+                                                                joint_margin=s.limit_margin)
         except ValueError:   # no analytic model for this robot kind
             self.reach = None
+
+    def clearance(self, q: ArrayLike) -> NDArray[np.float64] | float:
+        """Smallest joint distance (rad) to the margin-reduced limits, per row of q (K, nq) or
+        for one q (nq,): >= 0 inside, the larger the better."""
+        Q = np.asarray(q, float)
+        c = np.min(np.minimum(Q - self.lo, self.hi - Q), axis=-1)
+        return float(c) if Q.ndim == 1 else c
 
     def solve(self, T_base_tcp: NDArray, q0: NDArray, iterations: int | None = None
               ) -> tuple[NDArray, float, float, bool]:
@@ -160,14 +176,16 @@ class PathIk:
 
     def solve_restarts(self, T_base_tcp: NDArray, preferred: NDArray, random: bool = True,
                        limit: float | None = None) -> tuple[NDArray, float, float, bool]:
-        """Solve from ``preferred``, then the analytic witness, then (only while nothing has
-        converged) home and the seeded random restarts; the first converged solution within
-        ``limit`` (default max_joint_step) of ``preferred`` wins, else the nearest converged
-        one, else the attempt with least position error."""
+        """Solve from ``preferred``, then the analytic witness (swivel mid-arc, inside the
+        margin), then (only while nothing has converged) home and the seeded random restarts
+        (most central first); the first converged solution within ``limit`` (default
+        max_joint_step) of ``preferred`` wins, else the converged one with the largest joint
+        margin (:meth:`clearance`; ties: the nearest), else the attempt with least position
+        error."""
         s = self.settings
         limit = s.max_joint_step if limit is None else limit
         preferred = np.asarray(preferred, float)
-        best, best_d, fallback = None, np.inf, None
+        best, best_key, fallback = None, None, None
         stages = [[preferred], self._witness(T_base_tcp), [self.robot.home, *self._restart_q]]
         for k, seeds in enumerate(stages):
             if k == 2 and (best is not None or not random):
@@ -176,9 +194,12 @@ class PathIk:
                 q, pe, ae, ok = self.solve(T_base_tcp, q0, 2 * s.max_iterations)
                 if ok:
                     d = float(np.abs(q - preferred).max())
-                    if d < best_d:
-                        best, best_d = (q, pe, ae, ok), d
-                    if d <= limit or k == 2:
+                    if d <= limit:
+                        return q, pe, ae, ok
+                    key = (round(self.clearance(q), 3), -d)   # 3 decimals: ~0.06 deg bins
+                    if best_key is None or key > best_key:
+                        best, best_key = (q, pe, ae, ok), key
+                    if k == 2:
                         return best
                 elif fallback is None or pe < fallback[1]:
                     fallback = (q, pe, ae, ok)
@@ -331,13 +352,15 @@ def adapt_axes(reach_axis: Reachability, reach_cone: Reachability, points: Array
     return out, reachable
 
 
-def reachability_pair(robot: RobotModel, cone: float
+def reachability_pair(robot: RobotModel, cone: float,
+                      joint_margin: float = DEFAULT_LIMIT_MARGIN
                       ) -> tuple[Reachability, Reachability] | None:
-    """(axis test, cone test) fast reachability objects for :func:`adapt_axes` (None if the
-    robot kind has no analytic model)."""
+    """(axis test, cone test) fast reachability objects for :func:`adapt_axes`, both with the
+    joint margin (rad) of the path IK (None if the robot kind has no analytic model)."""
     try:
-        return (make_reachability(robot, 'fast', 0.0),
-                make_reachability(robot, 'fast', float(np.degrees(cone))))
+        return (make_reachability(robot, 'fast', 0.0, joint_margin=joint_margin),
+                make_reachability(robot, 'fast', float(np.degrees(cone)),
+                                  joint_margin=joint_margin))
     except ValueError:
         return None
 

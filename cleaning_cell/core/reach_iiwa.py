@@ -2,6 +2,8 @@
 
 For one tool direction d the test is exact: elbow-length limit from q4, and the swivel-angle arcs
 allowed by |q2| and |q6|; the 20-degree gaps of joints 1, 3, 5 never block a goal (see below).
+With a joint margin m every limit is pulled in by m: |q2|, |q4|, |q6| <= qmax - m, and joints
+1, 3, 5 still never block while their range less 2 m spans at least pi (checked).
 """
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ class IiwaGeometry:
     """Kinematic constants of an iiwa-like arm, read from its pinocchio model.
 
     S: (3,) shoulder (joints 1-3 meet), base frame, m. a: shoulder-elbow, b: elbow-wrist,
-    L: wrist centre to TCP along the tool axis, m. q2max, q4max, q6max: |q| limits, rad.
+    L: wrist centre to TCP along the tool axis, m. q2max, q4max, q6max: |q| limits less the
+    joint margin, rad.
     """
 
     S: NDArray[np.float64]
@@ -42,17 +45,19 @@ class IiwaGeometry:
                              * np.cos(self.q4max)))
 
 
-def iiwa_geometry(robot: RobotModel) -> IiwaGeometry:
+def iiwa_geometry(robot: RobotModel, joint_margin: float = 0.0) -> IiwaGeometry:
     """Read and verify the iiwa structure from the model.
 
     Checks (at the home pose and two fixed random poses): 7 revolute z joints; joint 2 origin S
     fixed on the joint-1 axis; |E - S|, |W - E|, |TCP - W| constant (E, W = joint 4, 6 origins)
     with TCP - W along the tool axis; |q2|, |q4|, |q6| equal to the angles z->SE, SE->EW,
-    EW->tool axis; symmetric limits on joints 2, 4, 6 and at least pi of range on 1, 3, 5, 7.
+    EW->tool axis; symmetric limits on joints 2, 4, 6 and at least pi of range on 1, 3, 5, 7
+    after pulling every limit in by ``joint_margin`` (rad).
 
     Raises:
         ValueError: the robot does not have this structure (names the failed check).
     """
+    m_ = float(joint_margin)
     m = robot.model
     if robot.nq != 7 or any(m.joints[i].shortname() != 'JointModelRZ' for i in range(1, 8)):
         raise ValueError(f'{robot.name}: not an iiwa-like arm (needs 7 revolute z joints)')
@@ -62,9 +67,13 @@ def iiwa_geometry(robot: RobotModel) -> IiwaGeometry:
             raise ValueError(f'{robot.name}: joint {j + 1} limits must be symmetric, '
                              f'got [{lo[j]}, {hi[j]}]')
     for j in (0, 2, 4, 6):
-        if hi[j] - lo[j] < np.pi:
-            raise ValueError(f'{robot.name}: joint {j + 1} range must span at least pi, '
-                             f'got [{lo[j]}, {hi[j]}]')
+        if hi[j] - lo[j] - 2 * m_ < np.pi:
+            raise ValueError(f'{robot.name}: joint {j + 1} range less the margin {m_:g} rad '
+                             f'must span at least pi, got [{lo[j]}, {hi[j]}]')
+    for j in (1, 3, 5):
+        if hi[j] - m_ <= 0.0:
+            raise ValueError(f'{robot.name}: joint margin {m_:g} rad leaves joint {j + 1} '
+                             f'no range (limit {hi[j]})')
     rng = np.random.default_rng(0)
     qs = [robot.home, rng.uniform(lo, hi), rng.uniform(lo, hi)]
     geo = None
@@ -75,8 +84,8 @@ def iiwa_geometry(robot: RobotModel) -> IiwaGeometry:
         S, E, W, tcp, z = O[1], O[3], O[5], T[:3, 3], T[:3, 2]
         a, b, L = np.linalg.norm(E - S), np.linalg.norm(W - E), np.linalg.norm(tcp - W)
         if geo is None:
-            geo = IiwaGeometry(S.copy(), float(a), float(b), float(L), float(hi[1]),
-                               float(hi[3]), float(hi[5]))
+            geo = IiwaGeometry(S.copy(), float(a), float(b), float(L), float(hi[1] - m_),
+                               float(hi[3] - m_), float(hi[5] - m_))
         u, v = (E - S) / a, (W - E) / b
         checks = {
             'shoulder fixed': np.allclose(S, geo.S, atol=1e-9),
@@ -106,11 +115,17 @@ class IiwaReachability(ConeSearchReachability):
     the two arcs meet. Joints 1, 3, 5 have |q| <= 170 deg but the flips
     (q1 + pi, -q2, q3 + pi), (q3 + pi, -q4, q5 + pi), (q5 + pi, -q6, q7 + pi) leave the flange pose
     unchanged, so one of each pair lands inside its limits; joint 7 is free (roll about the tool).
+
+    Joint margin m (rad): q2max, q4max, q6max are reduced by m; for joints 1, 3, 5 the allowed
+    set [lo + m, hi - m] (330 deg at m = 5 deg) still holds q or q + pi for every angle q (its
+    gap, 30 deg, is narrower than pi), so they still never block; the witness picks, of q and
+    q + pi, the one farther from the limits. The witness swivel angle is the middle of the
+    feasible arc (both arcs' intersection), not its edge.
     """
 
     def __init__(self, robot: RobotModel, tilt_tolerance_deg: float = 10.0, **kw):
         super().__init__(robot, tilt_tolerance_deg, **kw)
-        g = self.geometry = iiwa_geometry(robot)
+        g = self.geometry = iiwa_geometry(robot, self.joint_margin)
         self._S = g.S
         self.wrist_range = (g.r_min, g.r_max)
         self._a2, self._b2 = g.a ** 2, g.b ** 2
@@ -178,12 +193,7 @@ class IiwaReachability(ConeSearchReachability):
         b2 = np.pi if num2 <= -A2 else np.arccos(np.clip(num2 / max(A2, 1e-300), -1, 1))
         b6 = np.pi if num6 <= -A6 else np.arccos(np.clip(num6 / max(A6, 1e-300), -1, 1))
         phi6 = np.arctan2(-dp @ e2, -dp @ e1)
-        psi = None
-        for shift in (0.0, 2 * np.pi, -2 * np.pi):
-            lo_, hi_ = max(-b2, phi6 + shift - b6), min(b2, phi6 + shift + b6)
-            if lo_ <= hi_ + 1e-12:
-                psi = 0.5 * (lo_ + hi_)
-                break
+        psi = arc_middle(0.0, b2, float(phi6), b6)
         if psi is None:
             return None
         return self._S + c * n + rho * (np.cos(psi) * e1 + np.sin(psi) * e2)
@@ -200,8 +210,29 @@ class IiwaReachability(ConeSearchReachability):
         z1 = self.robot.joint_axes(q)[0]     # the upper arm lies along joint 1's axis at q2 = 0
         # each pair: joint j turns joint j+1's axis normal to (x, y); joint j+1 turns x onto y
         for j, x, y in ((0, z1, u), (2, u, v), (4, v, d)):
-            _align_pair(self.robot, q, j, x, y)
+            _align_pair(self.robot, q, j, x, y, self.lo, self.hi)
         return q
+
+
+def arc_middle(c1: float, h1: float, c2: float, h2: float, eps: float = 1e-12) -> float | None:
+    """The middle (rad) of the intersection of the circle arcs [c1 - h1, c1 + h1] and
+    [c2 - h2, c2 + h2] (half-widths h in [0, pi]; h >= pi is the whole circle), of its longer
+    piece if it has two; None if they do not meet. Deterministic (ties: the first piece)."""
+    full1, full2 = h1 >= np.pi - eps, h2 >= np.pi - eps
+    if full1 and full2:
+        d = np.arctan2(np.sin(c2 - c1), np.cos(c2 - c1))
+        return float(c1 + 0.5 * d)          # every angle: halfway between the two centres
+    if full1:
+        return float(c2)
+    if full2:
+        return float(c1)
+    d = float(np.arctan2(np.sin(c2 - c1), np.cos(c2 - c1)))     # c2 relative to c1
+    best, best_len = None, -1.0
+    for shift in (0.0, 2 * np.pi, -2 * np.pi):
+        lo_, hi_ = max(-h1, d + shift - h2), min(h1, d + shift + h2)
+        if lo_ <= hi_ + eps and hi_ - lo_ > best_len + eps:
+            best, best_len = 0.5 * (lo_ + hi_), hi_ - lo_
+    return None if best is None else float(c1 + best)
 
 
 def _signed_angle(x: NDArray, y: NDArray, k: NDArray) -> float:
@@ -215,11 +246,13 @@ def _wrap_into(q: float, lo: float, hi: float) -> float | None:
     return float(v) if v <= hi else None
 
 
-def _align_pair(robot: RobotModel, q: NDArray, j: int, x: NDArray, y: NDArray) -> None:
+def _align_pair(robot: RobotModel, q: NDArray, j: int, x: NDArray, y: NDArray,
+                lo_q: NDArray | None = None, hi_q: NDArray | None = None) -> None:
     """Set q[j], q[j+1] so joint j+1's axis is normal to (x, y) and joint j+1 turns x onto y.
 
-    x is along joint j's axis; if q[j] falls outside its limits it is flipped by pi (which
-    reverses joint j+1's axis and the sign of q[j+1]). Modifies q in place.
+    x is along joint j's axis; q[j] and its flip q[j] + pi (which reverses joint j+1's axis and
+    the sign of q[j+1]) are wrapped into [lo_q[j], hi_q[j]] (default the joint limits) and the
+    one farther from both ends is taken. Modifies q in place.
     """
     X = robot.joint_axes(q)
     k = X[j]
@@ -229,10 +262,9 @@ def _align_pair(robot: RobotModel, q: NDArray, j: int, x: NDArray, y: NDArray) -
         return
     target = nrm / np.linalg.norm(nrm)
     qj = q[j] + _signed_angle(X[j + 1], target, k)
-    lo, hi = robot.lower[j], robot.upper[j]
-    val = _wrap_into(qj, lo, hi)
-    if val is None:
-        val = _wrap_into(qj + np.pi, lo, hi)
-    q[j] = val if val is not None else qj
+    lo = robot.lower[j] if lo_q is None else lo_q[j]
+    hi = robot.upper[j] if hi_q is None else hi_q[j]
+    vals = [v for v in (_wrap_into(qj, lo, hi), _wrap_into(qj + np.pi, lo, hi)) if v is not None]
+    q[j] = max(vals, key=lambda v: min(v - lo, hi - v)) if vals else qj
     X = robot.joint_axes(q)
     q[j + 1] = _signed_angle(x, y, X[j + 1])

@@ -18,7 +18,8 @@ class PumaGeometry:
     """DH constants of a Puma-560-like arm read from its pinocchio model (metres, rad).
 
     O: (3,) DH frame-0 origin (the shoulder) in the base frame; a2, a3, d3, d4: the DH lengths;
-    L: wrist centre to TCP along the tool axis (d6 + TCP offset); lo, hi: (6,) joint limits.
+    L: wrist centre to TCP along the tool axis (d6 + TCP offset); lo, hi: (6,) joint limits
+    pulled in by the joint margin.
     """
 
     O: NDArray[np.float64]
@@ -53,8 +54,9 @@ def _dh_of(placement) -> tuple[float, float, float]:
     return float(t[0]), float(t[2]), alpha
 
 
-def puma_geometry(robot: RobotModel) -> PumaGeometry:
-    """Read the DH table back from the model and check the Puma structure the IK needs.
+def puma_geometry(robot: RobotModel, joint_margin: float = 0.0) -> PumaGeometry:
+    """Read the DH table back from the model and check the Puma structure the IK needs; the
+    limits ``lo``, ``hi`` are the joint limits pulled in by ``joint_margin`` (rad).
 
     Raises:
         ValueError: not a 6-joint revolute-z DH chain with a1 = d1 = d2 = a4 = d5 = a5 = 0,
@@ -80,10 +82,12 @@ def puma_geometry(robot: RobotModel) -> PumaGeometry:
     bad = [k for k, (v, w) in want.items() if not np.isclose(v, w, atol=1e-9)]
     if bad:
         raise ValueError(f'{robot.name}: not a Puma-like DH chain: {bad} differ')
-    lo, hi = robot.lower, robot.upper
-    if not np.isclose(lo[4], -hi[4]) or hi[3] - lo[3] < np.pi or hi[5] - lo[5] < 2 * np.pi:
-        raise ValueError(f'{robot.name}: wrist limits must allow the flip (q4 range >= pi, '
-                         f'symmetric q5, q6 range >= 2 pi)')
+    m_ = float(joint_margin)
+    lo, hi = robot.lower + m_, robot.upper - m_
+    if not np.isclose(lo[4], -hi[4]) or hi[3] - lo[3] < np.pi or hi[5] - lo[5] < 2 * np.pi \
+            or hi[4] <= 0.0 or np.any(hi[:3] - lo[:3] <= 0.0):
+        raise ValueError(f'{robot.name}: wrist limits less the margin {m_:g} rad must allow '
+                         f'the flip (q4 range >= pi, symmetric q5, q6 range >= 2 pi)')
     return PumaGeometry(np.array(base.translation, float), a2, a3, d3, d4,
                         float(d6 + robot.tcp_offset), lo, hi)
 
@@ -116,11 +120,16 @@ class PumaReachability(ConeSearchReachability):
     up/down (sign of acos K) give four (q1, q2, q3), each checked against the limits modulo
     2 pi; the wrist then reaches d iff the angle between the forearm axis z3 and d is <= q5max
     (q4 or q4 + pi fits its 280-degree range; q6 is the free roll).
+
+    Joint margin m (rad): every range is pulled in by m (q1-q3 arcs, q3's wrist-distance range,
+    |q5| <= q5max - m); q4 (280 - 2 m deg) and q6 (532 - 2 m deg) still allow the flip and the
+    free roll for m < 50 deg. The witness takes, of the feasible arm solutions and of the two
+    wrist solutions, the one farthest from the limits.
     """
 
     def __init__(self, robot: RobotModel, tilt_tolerance_deg: float = 10.0, **kw):
         super().__init__(robot, tilt_tolerance_deg, **kw)
-        g = self.geometry = puma_geometry(robot)
+        g = self.geometry = puma_geometry(robot, self.joint_margin)
         self._S = g.O
         l3 = g.l3
         self._cos5 = np.cos(g.hi[4])
@@ -202,17 +211,30 @@ class PumaReachability(ConeSearchReachability):
         ok, cs = self.arm_solutions(p[None], d[None])
         if not ok[0].any():
             return None
+        best, best_m = None, -np.inf
+        for k in np.flatnonzero(ok[0]):      # the solution farthest from the limits
+            q = self._solution(cs[0, k], d)
+            m = float(np.min(np.minimum(q - self.geometry.lo, self.geometry.hi - q)))
+            if m > best_m + 1e-12:
+                best, best_m = q, m
+        return best
+
+    def _solution(self, cs: NDArray, d: NDArray) -> NDArray:
+        """(6,) q of one arm solution ((cos, sin) of q1-q3 (3, 2)) with the wrist reaching d."""
         g = self.geometry
         q = np.zeros(6)
-        for j, (c, s) in enumerate(cs[0, int(np.argmax(ok[0]))]):
+        for j, (c, s) in enumerate(cs):
             q[j] = g.lo[j] + np.mod(np.arctan2(s, c) - g.lo[j], 2 * np.pi)
         # DH frame 3 = joint 4's frame at q4 = 0
         pin.forwardKinematics(self.robot.model, self.robot.data, q)
         v = self.robot.data.oMi[4].rotation.T @ d          # d in frame 3 = (-c4 s5, -s4 s5, c5)
         q5 = float(np.arctan2(np.hypot(v[0], v[1]), v[2]))
         q4 = float(np.arctan2(-v[1], -v[0])) if q5 > 1e-12 else 0.0
-        if not _in_limits(np.array(q4), g.lo[3], g.hi[3]):
-            q4, q5 = q4 + np.pi, -q5
-        q[3] = g.lo[3] + np.mod(q4 - g.lo[3], 2 * np.pi)
-        q[4] = q5
+        wrists = [(g.lo[3] + np.mod(a4 - g.lo[3], 2 * np.pi), a5)
+                  for a4, a5 in ((q4, q5), (q4 + np.pi, -q5))
+                  if _in_limits(np.array(a4), g.lo[3], g.hi[3])]
+        if not wrists:        # cannot happen with q4's range >= pi; keep the old fallback
+            wrists = [(g.lo[3] + np.mod(q4 + np.pi - g.lo[3], 2 * np.pi), -q5)]
+        q[3], q[4] = max(wrists, key=lambda w: min(w[0] - g.lo[3], g.hi[3] - w[0],
+                                                   g.hi[4] - abs(w[1])))
         return q

@@ -19,14 +19,15 @@ METHODS = ('fast', 'exact')
 
 @runtime_checkable
 class Reachability(Protocol):
-    """Vertex reachability test of one robot for one tool-tilt tolerance."""
+    """Vertex reachability test of one robot for one tool-tilt tolerance and joint margin."""
 
     n_vertex_checks: int  # running count of points checked
 
     def check(self, points: np.ndarray, axes: np.ndarray) -> np.ndarray:
-        """(N,) bool: exists q inside the joint limits with the TCP at points[i] (N, 3), robot
-        base frame, metres, and the tool z axis within the tilt tolerance of axes[i] (N, 3) (the
-        desired tool axis, pointing INTO the surface), any rotation about the tool axis."""
+        """(N,) bool: exists q at least the joint margin inside every joint limit with the TCP
+        at points[i] (N, 3), robot base frame, metres, and the tool z axis within the tilt
+        tolerance of axes[i] (N, 3) (the desired tool axis, pointing INTO the surface), any
+        rotation about the tool axis."""
         ...
 
 
@@ -62,6 +63,36 @@ def validate_points_axes(points: ArrayLike, axes: ArrayLike) -> tuple[NDArray, N
 
 def _first_bad(X: NDArray) -> int:
     return int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+
+
+def check_margin(robot: RobotModel, joint_margin: float) -> float:
+    """``joint_margin`` (rad) as a float after checking it: finite, >= 0 and leaving every joint
+    a non-empty range [lower + m, upper - m].
+
+    Raises:
+        ValueError: names the value and the narrowest joint.
+    """
+    m = float(joint_margin)
+    if not np.isfinite(m) or m < 0.0:
+        raise ValueError(f'joint_margin must be a finite angle >= 0 rad, got {joint_margin!r}')
+    span = robot.upper - robot.lower
+    if np.any(span - 2.0 * m < 0.0):
+        j = int(np.argmin(span))
+        raise ValueError(f'joint_margin {m:g} rad leaves no range on joint {j + 1} '
+                         f'(range {span[j]:g} rad)')
+    return m
+
+
+def margin_limits(robot: RobotModel, joint_margin: float) -> tuple[NDArray, NDArray]:
+    """(lo, hi) (nq,) rad: the joint limits pulled ``joint_margin`` rad inwards."""
+    m = check_margin(robot, joint_margin)
+    return robot.lower + m, robot.upper - m
+
+
+def limit_clearance(robot: RobotModel, q: ArrayLike) -> float:
+    """rad: the smallest distance of a joint of q (nq,) from its nearer limit (< 0: outside)."""
+    q = np.asarray(q, float)
+    return float(np.min(np.minimum(q - robot.lower, robot.upper - q)))
 
 
 # --- cone geometry shared by the fast implementations ------------------------------------------
@@ -112,6 +143,9 @@ class ConeSearchReachability:
     surely unreachable for the whole cone), ``_feasible(p, d)`` (exact for a single tool
     direction d) and ``_solve_direction(p, d)`` (a joint witness for a feasible direction).
 
+    ``joint_margin`` (rad, >= 0): every joint must stay this far inside its limits (the
+    subclasses test the limits pulled in by it, and witnesses are confirmed against them).
+
     Search, each stage only for the points still open: the cone centre, four analytic candidates
     (:meth:`_candidates`), then the sample rings ``rings`` (default :data:`RINGS`: 30 more
     directions, 35 in all). A positive is always backed by a direction for which the exact
@@ -119,10 +153,12 @@ class ConeSearchReachability:
     """
 
     def __init__(self, robot: RobotModel, tilt_tolerance_deg: float = 10.0,
-                 rings: tuple[tuple[float, int, float], ...] = RINGS):
+                 rings: tuple[tuple[float, int, float], ...] = RINGS, joint_margin: float = 0.0):
         if not np.isfinite(tilt_tolerance_deg) or not 0.0 <= tilt_tolerance_deg < 90.0:
             raise ValueError(f'tilt_tolerance_deg must be in [0, 90), got {tilt_tolerance_deg!r}')
         self.robot = robot
+        self.joint_margin = check_margin(robot, joint_margin)
+        self.lo, self.hi = margin_limits(robot, self.joint_margin)
         self.tilt_tolerance_deg = float(tilt_tolerance_deg)
         self.tol = float(np.radians(tilt_tolerance_deg))
         self.rings = tuple((float(f), int(k), float(ph)) for f, k, ph in rings)
@@ -173,8 +209,9 @@ class ConeSearchReachability:
         """(ok (N,) bool, q (N, nq) rad): a joint solution per reachable point, NaN elsewhere.
 
         Each q is confirmed by pinocchio FK (TCP within 1e-6 m, tilt within tolerance + 1e-6,
-        joint limits); a point whose witness fails the confirmation is reported unreachable.
-        One pinocchio call per point: for the few points a trajectory needs, not for planning.
+        joint limits less the joint margin); a point whose witness fails the confirmation is
+        reported unreachable. One pinocchio call per point: for the few points a trajectory
+        needs, not for planning.
         """
         P, A = validate_points_axes(points, axes)
         ok, D = self._search(P, A)
@@ -188,7 +225,7 @@ class ConeSearchReachability:
         return ok, Q
 
     def _confirm(self, q: NDArray, p: NDArray, a: NDArray) -> bool:
-        if not self.robot.within_limits(q):
+        if np.any(q < self.lo - 1e-9) or np.any(q > self.hi + 1e-9):
             return False
         T = self.robot.fk(q)
         tilt = np.arccos(np.clip(T[:3, 2] @ a, -1.0, 1.0))
@@ -233,14 +270,17 @@ class ExactReachability:
     """Reachability by numerical IK (:func:`solve_tool_ik`) per point: slow, the reference.
 
     Points farther from the first joint's origin than the sum of the link segment lengths plus
-    the TCP offset are rejected without IK (a bound, not an approximation).
+    the TCP offset are rejected without IK (a bound, not an approximation). ``joint_margin``
+    (rad): the IK bounds are the joint limits pulled in by it.
     """
 
     def __init__(self, robot: RobotModel, tilt_tolerance_deg: float = 10.0, seeds: int = 12,
-                 rng_seed: int = 3, position_tol: float = 1e-4, witness=None):
+                 rng_seed: int = 3, position_tol: float = 1e-4, witness=None,
+                 joint_margin: float = 0.0):
         if not np.isfinite(tilt_tolerance_deg) or not 0.0 <= tilt_tolerance_deg < 90.0:
             raise ValueError(f'tilt_tolerance_deg must be in [0, 90), got {tilt_tolerance_deg!r}')
         self.robot = robot
+        self.joint_margin = check_margin(robot, joint_margin)
         self.tilt_tolerance_deg = float(tilt_tolerance_deg)
         self.tol = float(np.radians(tilt_tolerance_deg))
         self.seeds, self.rng_seed, self.position_tol = int(seeds), int(rng_seed), position_tol
@@ -269,7 +309,7 @@ class ExactReachability:
             seed = None if extra is None or np.isnan(extra[i, 0]) else extra[i]
             res = solve_tool_ik(self.robot, P[i], A[i], self.tol, q_seed=seed,
                                 seeds=self.seeds, rng_seed=self.rng_seed,
-                                position_tol=self.position_tol)
+                                position_tol=self.position_tol, margin=self.joint_margin)
             ok[i] = res.success
             if res.success:
                 Q[i] = res.q
@@ -278,12 +318,15 @@ class ExactReachability:
 
 
 def make_reachability(robot: RobotModel, method: str = 'fast', tilt_tolerance_deg: float = 10.0,
-                      **kw) -> Reachability:
+                      joint_margin: float = 0.0, **kw) -> Reachability:
     """The reachability test of ``robot``: ``'fast'`` (analytic, per robot kind) or ``'exact'``.
 
+    ``joint_margin`` (rad, >= 0): joints must stay this far inside their limits (cell.yaml
+    ``reachability.joint_margin_deg`` via :func:`reachability_from_config`; 0 = the bare limits).
     ``kw`` go to the implementation (exact: seeds, rng_seed, position_tol, witness; fast:
     rings).
     """
+    kw['joint_margin'] = joint_margin
     if method == 'exact':
         return ExactReachability(robot, tilt_tolerance_deg, **kw)
     if method != 'fast':
@@ -301,15 +344,24 @@ def make_reachability(robot: RobotModel, method: str = 'fast', tilt_tolerance_de
 
 def reachability_from_config(robot: RobotModel, cfg: Config, method: str | None = None,
                              **kw) -> Reachability:
-    """make_reachability with method, tilt tolerance and exact-IK settings from ``cell.yaml``."""
+    """make_reachability with method, tilt tolerance, joint margin and exact-IK settings from
+    ``cell.yaml``."""
     method = method or cfg.get_str('reachability.method', 'fast', choices=METHODS)
     tol = cfg.get_float('tool.tilt_tolerance_deg', lo=0.0, hi=89.0)
+    kw.setdefault('joint_margin', joint_margin_from_config(cfg))
     if method == 'exact':
         kw.setdefault('seeds', cfg.get_int('reachability.exact_seeds', 12, lo=0, hi=1000))
         kw.setdefault('rng_seed', cfg.get_int('reachability.exact_seed', 3))
         kw.setdefault('position_tol', cfg.get_float('reachability.exact_position_tol', 1e-4,
                                                     lo=1e-9, hi=0.01))
     return make_reachability(robot, method, tol, **kw)
+
+
+def joint_margin_from_config(cfg: Config) -> float:
+    """rad: cell.yaml ``reachability.joint_margin_deg`` (the one joint-limit margin of the cell:
+    reachability, path IK), 5 deg when absent."""
+    return float(np.radians(cfg.get_float('reachability.joint_margin_deg', 5.0, lo=0.0,
+                                          hi=30.0)))
 
 
 def reachable_patches(reach: Reachability, T_base_part: ArrayLike, vertices: ArrayLike,
