@@ -14,6 +14,9 @@ robots:
     home: [-0.96, 0.34, 0.36, -1.24, 0.83, 1.66, -0.04]   # tool above the presented bowl
     # LBR iiwa 14 R820 data sheet (the URDF's 10 rad/s is not the robot's)
     velocity_limits_deg_s: [85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0]
+    # the data sheet gives no joint accelerations; 300 deg/s^2 on every joint is a moderate
+    # value for the LBR iiwa 14 (KUKA's own planners use a fraction of the peak)
+    acceleration_limits_deg_s2: [300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 300.0]
   holder:
     urdf: pybullet_data:kuka_iiwa/model.urdf
     base_xyz: [0.0, 0.55, 0.0]
@@ -22,6 +25,9 @@ robots:
     joint_prefix: holder_joint_
     home: [1.69, -1.62, -1.66, -2.04, 0.97, 0.8, 0.0]     # bowl opening to camera and cleaner
     velocity_limits_deg_s: [85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0]
+    # the data sheet gives no joint accelerations; 300 deg/s^2 on every joint is a moderate
+    # value for the LBR iiwa 14 (KUKA's own planners use a fraction of the peak)
+    acceleration_limits_deg_s2: [300.0, 300.0, 300.0, 300.0, 300.0, 300.0, 300.0]
 
 tool:                                # the abrasive tool on the cleaner's flange
   tip_diameter: 0.04                 # m; tip area a_m = pi d^2 / 4
@@ -54,3 +60,16 @@ reachability:
   exact_seed: 3                      # RNG seed for restarts
   joint_margin_deg: 5.0              # every joint kept this far inside its limits: reachability
                                      # (fast and exact) and the contact-path IK
+
+motion_planning:                     # free-space repositioning moves (core/motion/free_motion.py)
+  planner: RRTConnect                # OMPL geometric planner when the straight joint line collides
+  time_limit: 2.0                    # s per query
+  simplify: true                     # shortcut the planner's path (og.PathSimplifier)
+  seed: 11                           # OMPL RNG seed: identical queries give identical paths
+  max_step: 0.01                     # m; no tracked point moves more between collision checks
+  collision_margin: 0.005            # m; free moves keep this far from everything
+  velocity_scale: 0.5                # fraction of robots.<arm>.velocity_limits_deg_s
+  acceleration_scale: 1.0            # fraction of robots.<arm>.acceleration_limits_deg_s2
+  sample_dt: 0.04                    # s between trajectory points (the sim interpolates linearly)
+  # joints stay reachability.joint_margin_deg (default 5) inside their limits; override here
+  # with joint_margin_deg

@@ -167,6 +167,24 @@ def test_agrees_with_sim(part):
     assert not bad, bad[:3]
 
 
+def test_broad_phase_matches_pairwise(cc, mesh):
+    rng = np.random.default_rng(4)
+    n = 0
+    for margin in (0.0, 0.005, 0.02):
+        for _ in range(300):
+            qh = np.clip(Q_HOLDER + rng.normal(0, 0.5, 7), cc.lower['holder'], cc.upper['holder'])
+            qc = np.clip(Q_CLEANER + rng.normal(0, 0.5, 7), cc.lower['cleaner'],
+                         cc.upper['cleaner'])
+            for contact in (False, True):
+                fast = cc.is_valid(qh, qc, contact, margin)
+                assert fast == cc.is_valid_pairwise(qh, qc, contact, margin), (qh, qc)
+                assert fast == (not cc.collisions(qh, qc, contact, margin))
+                n += not fast
+    assert 100 < n < 1700  # both verdicts occur
+    q = tool_on_part(cc, mesh, 0.002)
+    assert not cc.is_valid(Q_HOLDER, q) and cc.is_valid(Q_HOLDER, q, tool_contact=True)
+
+
 def test_is_valid_time(cc):
     ts = []
     for _ in range(300):

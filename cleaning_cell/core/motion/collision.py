@@ -169,17 +169,15 @@ class CellCollision:
                     and 'tool tip' not in key):
                 self._distance_pairs.append(k)
         self._distance_ij = np.array([self._pairs[k] for k in self._distance_pairs]).T
-        self.geom_data = pin.GeometryData(geom)
+        self.geom_data = pin.GeometryData(geom)  # placements and distances
+        self._datas: dict[tuple[float, bool], pin.GeometryData] = {}
+        self._managers: dict[tuple[float, bool], object] = {}
         self._sphere_centre, radius = [], []
         for obj in geom.geometryObjects:
             obj.geometry.computeLocalAABB()
             self._sphere_centre.append(np.array(obj.geometry.aabb_center))
             radius.append(float(obj.geometry.aabb_radius))
         self._sphere_radius = np.array(radius)
-        for k in range(len(self._pairs)):
-            self.geom_data.collisionRequests[k].num_max_contacts = 1
-        self._margin = 0.0
-        self._contact_mode: bool | None = None
         self.margin = margin
         self.set_grasp(T_flange_part)
         self._q = np.zeros(model.nq)
@@ -197,31 +195,43 @@ class CellCollision:
     # ------------------------------------------------------------------ settings
     @property
     def margin(self) -> float:
-        """Security margin, m (>= 0)."""
+        """Default security margin, m (>= 0)."""
         return self._margin
 
     @margin.setter
     def margin(self, value: float) -> None:
+        self._margin = self._check_margin(value)
+
+    @staticmethod
+    def _check_margin(value: float) -> float:
         if not 0.0 <= value <= 0.2:
             raise ValueError(f'margin must be in [0, 0.2] m, got {value}')
-        self._margin = float(value)
-        for k in range(len(self._pairs)):
-            self.geom_data.collisionRequests[k].security_margin = (
-                0.0 if k in self._contact_idx else self._margin)
-        self._contact_mode = None
+        return float(value)
 
-    def _set_contact(self, tool_contact: bool) -> None:
-        if self._contact_mode is tool_contact:
-            return
-        gd = self.geom_data
-        for k in self._contact_idx:
+    def _data(self, margin: float | None, tool_contact: bool) -> pin.GeometryData:
+        """The GeometryData set up for a margin and a contact mode (one per pair, cached)."""
+        m = self._margin if margin is None else self._check_margin(margin)
+        key = (m, bool(tool_contact))
+        gd = self._datas.get(key)
+        if gd is None:
+            gd = pin.GeometryData(self.geom)
+            for k in range(len(self._pairs)):
+                req = gd.collisionRequests[k]
+                req.num_max_contacts = 1
+                req.security_margin = m
+            for k in self._contact_idx:
+                gd.collisionRequests[k].security_margin = 0.0
+                if tool_contact:
+                    gd.deactivateCollisionPair(k)
             if tool_contact:
-                gd.deactivateCollisionPair(k)
-            else:
-                gd.activateCollisionPair(k)
-        for k in self._no_margin_idx:
-            gd.collisionRequests[k].security_margin = 0.0 if tool_contact else self._margin
-        self._contact_mode = tool_contact
+                for k in self._no_margin_idx:
+                    gd.collisionRequests[k].security_margin = 0.0
+            self._datas[key] = gd
+            # broad phase (AABB tree) over the same pairs, activations and margins: the fast
+            # path of is_valid (checked against the pairwise loop in test_collision.py)
+            self._managers[key] = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
+                self.model, self.geom, gd)
+        return gd
 
     @property
     def T_flange_part(self) -> NDArray[np.float64]:
@@ -245,23 +255,35 @@ class CellCollision:
         q[7:] = q_cleaner
         return q
 
-    def is_valid(self, q_holder: ArrayLike, q_cleaner: ArrayLike,
-                 tool_contact: bool = False) -> bool:
-        """True if nothing collides (stops at the first hit). q_*: (7,) rad."""
-        self._set_contact(tool_contact)
-        return not pin.computeCollisions(self.model, self.data, self.geom, self.geom_data,
+    def is_valid(self, q_holder: ArrayLike, q_cleaner: ArrayLike, tool_contact: bool = False,
+                 margin: float | None = None) -> bool:
+        """True if nothing collides (stops at the first hit). q_*: (7,) rad; ``tool_contact``:
+        the tool tip may touch the part; ``margin`` (m): default :attr:`margin`."""
+        m = self._margin if margin is None else margin
+        manager = self._managers.get((m, bool(tool_contact)))
+        if manager is None:
+            self._data(m, tool_contact)
+            manager = self._managers[(m, bool(tool_contact))]
+        return not pin.computeCollisions(self.model, self.data, manager,
                                          self._config(q_holder, q_cleaner), True)
 
-    def collisions(self, q_holder: ArrayLike, q_cleaner: ArrayLike,
-                   tool_contact: bool = False) -> list[str]:
+    def is_valid_pairwise(self, q_holder: ArrayLike, q_cleaner: ArrayLike,
+                          tool_contact: bool = False, margin: float | None = None) -> bool:
+        """:meth:`is_valid` without the broad phase: every pair through coal (a reference)."""
+        return not pin.computeCollisions(self.model, self.data, self.geom,
+                                         self._data(margin, tool_contact),
+                                         self._config(q_holder, q_cleaner), True)
+
+    def collisions(self, q_holder: ArrayLike, q_cleaner: ArrayLike, tool_contact: bool = False,
+                   margin: float | None = None) -> list[str]:
         """Names of the colliding pairs ('cleaner link_5 / part', 'tool shank / part', ...);
-        empty: clear."""
-        self._set_contact(tool_contact)
-        pin.computeCollisions(self.model, self.data, self.geom, self.geom_data,
+        empty: clear. Arguments as :meth:`is_valid`."""
+        gd = self._data(margin, tool_contact)
+        pin.computeCollisions(self.model, self.data, self.geom, gd,
                               self._config(q_holder, q_cleaner), False)
         out = []
-        results = self.geom_data.collisionResults
-        active = self.geom_data.activeCollisionPairs
+        results = gd.collisionResults
+        active = gd.activeCollisionPairs
         for k, (i, j) in enumerate(self._pairs):
             if active[k] and results[k].isCollision():
                 out.append(f'{self.names[i]} / {self.names[j]}')
@@ -301,7 +323,7 @@ class CellCollision:
             raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
         return slice(0, 7) if arm == 'holder' else slice(7, 14)
 
-    def _points(self, arm: str, q: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    def tracked_points(self, arm: str, q: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         """Tracked points (8, 3) (joint origins 1..7 and the TCP) and the flange rotation."""
         qq = self._q.copy()
         qq[self._slice(arm)] = q
@@ -312,7 +334,7 @@ class CellCollision:
         pts.append((flange * self.flange_tcp[arm]).translation)
         return np.array(pts), flange.rotation.copy()
 
-    def _displacement(self, arm: str, a: tuple, b: tuple) -> float:
+    def displacement(self, arm: str, a: tuple, b: tuple) -> float:
         """Bound (m) on how far any tracked point, the tool rim or the part moves a -> b."""
         pa, Ra = a
         pb, Rb = b
@@ -337,15 +359,15 @@ class CellCollision:
         if max_step <= 0:
             raise ValueError(f'max_step must be > 0, got {max_step}')
         out, seg, travel = [Q[0]], [0], [0.0]
-        prev = self._points(arm, Q[0])
+        prev = self.tracked_points(arm, Q[0])
         for i in range(len(Q) - 1):
-            n = max(1, math.ceil(self._displacement(arm, prev, self._points(arm, Q[i + 1]))
+            n = max(1, math.ceil(self.displacement(arm, prev, self.tracked_points(arm, Q[i + 1]))
                                  / max_step))
             while True:
                 s = np.linspace(0.0, 1.0, n + 1)[1:]
                 qs = Q[i] + s[:, None] * (Q[i + 1] - Q[i])
-                pts = [self._points(arm, q) for q in qs]
-                steps = [self._displacement(arm, x, y) for x, y in zip([prev, *pts[:-1]], pts,
+                pts = [self.tracked_points(arm, q) for q in qs]
+                steps = [self.displacement(arm, x, y) for x, y in zip([prev, *pts[:-1]], pts,
                                                                          strict=True)]
                 if max(steps) <= max_step or n > 100_000:
                     break
@@ -357,7 +379,8 @@ class CellCollision:
         return np.array(out), np.array(seg, np.int64), np.array(travel)
 
     def path_valid(self, arm: str, Q: ArrayLike, q_other: ArrayLike, max_step: float = 0.01,
-                   tool_contact_first: float = 0.0) -> tuple[bool, int, str]:
+                   tool_contact_first: float = 0.0, margin: float | None = None
+                   ) -> tuple[bool, int, str]:
         """Check the linear interpolation of a joint path of one arm, the other one still.
 
         Args:
@@ -366,7 +389,9 @@ class CellCollision:
             q_other: (7,) rad, the other arm.
             max_step: m, no tracked point moves more than this between checked samples.
             tool_contact_first: m; while the moving arm's tracked points have travelled at most
-                this far from Q[0], the tool face may touch the part (an escape out of contact).
+                this far from Q[0], the tool face may touch the part (an escape out of contact)
+                and no margin applies.
+            margin: m, security margin elsewhere (default :attr:`margin`).
 
         Returns:
             (ok, index, reason): index of the waypoint the first bad sample starts from
@@ -384,8 +409,9 @@ class CellCollision:
         for q, i, s in zip(samples, seg, travel, strict=True):
             contact = s < tool_contact_first
             pair = (q_other, q) if arm == 'cleaner' else (q, q_other)
-            if not self.is_valid(*pair, tool_contact=contact):
-                hits = self.collisions(*pair, tool_contact=contact)
+            m = 0.0 if contact else margin
+            if not self.is_valid(*pair, tool_contact=contact, margin=m):
+                hits = self.collisions(*pair, tool_contact=contact, margin=m)
                 return False, int(i), (f'{arm} path after waypoint {i} ({s:.3f} m along): '
                                        + ', '.join(hits))
         return True, -1, ''
