@@ -149,6 +149,23 @@ def test_escape_from_contact(planner, cc, mesh):
     assert ok, why
 
 
+def test_job_port(planner, cc, mesh):
+    """The FreeMotions port of core/job: path_valid(arm, Q, q_other, tool_contact_first) and
+    set_grasp."""
+    start = tool_on_part(cc, mesh, 0.002)
+    Q = np.array([start, Q_CLEANER])
+    assert not planner.path_valid('cleaner', Q, Q_HOLDER)[0]
+    assert planner.path_valid('cleaner', Q, Q_HOLDER, 0.05)[0]
+    grasp = cc.T_flange_part
+    try:
+        planner.set_grasp(grasp @ np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -0.05],
+                                            [0, 0, 0, 1]]))
+        assert cc.is_valid(Q_HOLDER, start)  # the part moved away from the tool
+    finally:
+        planner.set_grasp(grasp)
+    assert not cc.is_valid(Q_HOLDER, start)
+
+
 def test_holder_setup_change(planner, cc):
     goal = Q_HOLDER + np.array([0.3, 0.1, -0.2, 0.2, 0.4, -0.3, 1.0])
     assert cc.is_valid(goal, Q_CLEANER, margin=0.005)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 import os
 import re
-from collections.abc import Iterable
 
 import coal
 import numpy as np
@@ -353,7 +352,8 @@ class CellCollision:
 
         Returns:
             samples (S, 7), segment (S,) index i of the waypoint each sample starts from
-            (sample on [Q[i], Q[i+1])), travel (S,) m cumulative displacement from Q[0].
+            (sample on [Q[i], Q[i+1])), travel (S,) m cumulative displacement bound from Q[0]
+            (the sum of :meth:`displacement` over the samples: >= the TCP's path length).
         """
         Q = np.asarray(Q, float).reshape(-1, 7)
         if max_step <= 0:
@@ -416,7 +416,3 @@ class CellCollision:
                                        + ', '.join(hits))
         return True, -1, ''
 
-
-def pair_names(pairs: Iterable[frozenset[str]]) -> list[str]:
-    """Sorted human-readable names of a set of pairs (for messages and tests)."""
-    return sorted(' / '.join(sorted(p)) for p in pairs)

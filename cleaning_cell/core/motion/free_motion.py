@@ -199,6 +199,18 @@ class FreeMotionPlanner:
             reason = f'planned path failed the fine check: {why}'
         return fail(reason or f'no path within the time limit {s.time_limit:g} s', method)
 
+    def path_valid(self, arm: str, Q: ArrayLike, q_other: ArrayLike,
+                   tool_contact_first: float = 0.0) -> tuple[bool, int, str]:
+        """:meth:`CellCollision.path_valid` of a joint path Q (K, 7) rad at the settings'
+        max_step and collision margin: (ok, index of the first bad waypoint or -1, reason)."""
+        s = self.settings
+        return self.collision.path_valid(arm, Q, q_other, s.max_step, tool_contact_first,
+                                         s.collision_margin)
+
+    def set_grasp(self, T_flange_part: ArrayLike) -> None:
+        """The part (4, 4) in the holder's link_7 frame, as observed (moves the collision part)."""
+        self.collision.set_grasp(T_flange_part)
+
     def plan_holder(self, q_from: ArrayLike, q_to: ArrayLike, q_cleaner: ArrayLike
                     ) -> FreeMotion:
         """The holder moves the part (a setup change) while the cleaner waits at q_cleaner."""
