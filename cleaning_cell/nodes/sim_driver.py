@@ -2,7 +2,10 @@
 camera, contact paths with process parameters) plus evaluation-only ground truth."""
 from __future__ import annotations
 
+import itertools
+import os
 import queue
+import signal
 import sys
 import threading
 import time
@@ -19,8 +22,11 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.executors import ExternalShutdownException
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -30,13 +36,25 @@ from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.mesh import MeshError
 from cleaning_cell.core.oscillation import process_from_config
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
-from cleaning_cell.sim.abrasion import PATTERNS, PLANES, PROCESS_LIMITS, ProcessParams
-from cleaning_cell.sim.cell import SimCell
+from cleaning_cell.sim.abrasion import (
+    PATTERNS,
+    PLANES,
+    PROCESS_LIMITS,
+    ProcessParams,
+    check_process_value,
+)
+from cleaning_cell.sim.cell import SimCell, StateFileError
 from cleaning_cell.sim.motion import MotionResult
 from cleaning_cell.sim.world import ARMS
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 GROUND_TRUTH = 'ground_truth'   # namespace of the evaluation-only topics
+RATE_LIMITS = {'state_rate': (1.0, 1000.0), 'camera_rate': (0.0, 30.0)}   # Hz
+
+
+class StartupError(Exception):
+    """The driver cannot start as configured (a bad parameter, an unusable state file): one
+    line on stderr and exit code 2."""
 
 
 @dataclass
@@ -48,6 +66,7 @@ class Command:
     arm: str
     kind: str                       # 'trajectory' | 'contact'
     data: tuple = field(default_factory=tuple)
+    stop_epoch: int = 0             # driver/stop calls before it was queued
 
 
 class SimDriver(Node):
@@ -60,8 +79,17 @@ class SimDriver(Node):
         sim_cfg = load_config('sim.yaml')
         self._declare_parameters(cell_cfg, sim_cfg)
         self.sim = self._build_sim(cell_cfg, sim_cfg)
-        for arm in ARMS:
-            self.sim.set_joint_prefix(arm, self.get_parameter(f'{arm}.joint_prefix').value)
+        self._state_file = self.get_parameter('state_file').value
+        self._state_lock = threading.Lock()
+        self.state_write_time = 0.0     # s, the last state file write
+        try:
+            for arm in ARMS:
+                self.sim.set_joint_prefix(arm, self.get_parameter(f'{arm}.joint_prefix').value)
+            if self._state_file:
+                self._open_state_file()
+        except BaseException:
+            self.sim.close()
+            raise
         self.frame_id = sim_cfg.get_str('camera.frame_id', 'camera_color_optical_frame')
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -85,13 +113,21 @@ class SimDriver(Node):
                                      COMMAND)
         self.create_subscription(Path, 'cleaner/contact_path', self.on_contact_path, COMMAND)
         self.create_service(Trigger, 'camera/capture', self.on_capture)
-        self.create_service(Trigger, 'driver/stop', self.on_stop)
+        # its own callback group (and executor thread): a stop is answered at once, also while
+        # a camera frame is being rendered and published
+        self.create_service(Trigger, 'driver/stop', self.on_stop,
+                            callback_group=MutuallyExclusiveCallbackGroup())
 
         self._queue: queue.Queue[Command | None] = queue.Queue(maxsize=64)
         self._stop = threading.Event()
+        self._closing = threading.Event()
         self._active: Command | None = None
+        self._stop_epoch = 0                # driver/stop calls so far
+        self._stop_time = 0.0               # monotonic s of the last one
+        self._zero_ids = itertools.count(1)  # commands with a zero stamp so far
         self._last_problem = {a: '' for a in ARMS}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()       # _active, _stop_epoch, _stop
+        self._gt_lock = threading.Lock()
         self._gt_dirty = True
         rate = self.get_parameter('state_rate').value
         self.create_timer(1.0 / rate, self.publish_state)
@@ -108,39 +144,68 @@ class SimDriver(Node):
             f'{int((self.sim.stain.thickness > 0).sum())} stained')
 
     # ------------------------------------------------------------------ parameters
+    def _declare(self, name: str, default, descriptor: ParameterDescriptor):
+        """declare_parameter, a refused start-up value raised as StartupError naming it."""
+        override = self._parameter_overrides.get(name)
+        value = override.value if override is not None else default
+        for r in descriptor.floating_point_range:
+            if (isinstance(value, (int, float)) and not isinstance(value, bool)
+                    and not r.from_value <= value <= r.to_value):
+                raise StartupError(f'parameter {name} = {value!r} outside '
+                                   f'[{r.from_value:g}, {r.to_value:g}]')
+        try:
+            return self.declare_parameter(name, default, descriptor)
+        except ParameterException as exc:
+            reason = str(exc).removesuffix(f': {name}')
+            raise StartupError(f'parameter {name} = {value!r} refused: {reason}') from None
+
     def _declare_parameters(self, cell_cfg, sim_cfg) -> None:
         d = ParameterDescriptor
-        self.declare_parameter('part', '', d(description='part name in parts.yaml (default: '
-                                             'its demo_part); ignored if part_folder is set'))
-        self.declare_parameter('part_folder', '', d(description='a prepared part folder '
-                                                    '(mesh.ply + stain.npy)'))
-        self.declare_parameter('realtime', sim_cfg.get_bool('physics.realtime'),
-                               d(description='pace motions to the wall clock'))
-        self.declare_parameter('state_rate', 50.0, d(description='joint state / TCP / wrench '
-                                                     'publishing rate, Hz'))
-        self.declare_parameter('camera_rate', 0.5, d(description='frames per wall second '
-                                                     'published without a request (0: only '
-                                                     'on camera/capture)'))
+        fixed = ' (read-only: set at start)'
+        self._declare('part', '', d(description='part name in parts.yaml (default: its '
+                                    'demo_part); ignored if part_folder is set' + fixed,
+                                    read_only=True))
+        self._declare('part_folder', '', d(description='a prepared part folder (mesh.ply + '
+                                           'stain.npy)' + fixed, read_only=True))
+        self._declare('state_file', '', d(
+            description='.npz file keeping the physical state (stain, joints, sim clock) '
+                        'across driver restarts; loaded at start if it exists, written after '
+                        'every command result and driver/stop; empty: none' + fixed,
+            read_only=True))
+        self._declare('realtime', sim_cfg.get_bool('physics.realtime'),
+                      d(description='pace motions to the wall clock'))
+        lo, hi = RATE_LIMITS['state_rate']
+        self._declare('state_rate', 50.0, d(
+            description=f'joint state / TCP / wrench publishing rate, Hz, in [{lo:g}, {hi:g}]'
+                        + fixed, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
+        lo, hi = RATE_LIMITS['camera_rate']
+        self._declare('camera_rate', 0.5, d(
+            description=f'frames per wall second published without a request (0: only on '
+                        f'camera/capture), in [{lo:g}, {hi:g}]' + fixed,
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
         for arm in ARMS:
-            self.declare_parameter(f'{arm}.joint_prefix',
-                                   cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
-                                   d(description=f'{arm} joint names are <prefix>1..7',
-                                     read_only=True))
+            self._declare(f'{arm}.joint_prefix', cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
+                          d(description=f'{arm} joint names are <prefix>1..7', read_only=True))
         defaults = process_from_config(load_config('process.yaml'))   # the cell's defaults
         for name, (lo, hi, unit, text) in PROCESS_LIMITS.items():
-            self.declare_parameter(
+            self._declare(
                 f'process.{name}', float(getattr(defaults, name)),
                 d(description=f'{text} [{unit}]', type=ParameterType.PARAMETER_DOUBLE,
                   floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
-        self.declare_parameter('process.oscillation', defaults.oscillation,
-                               d(description=f'force oscillation pattern: {list(PATTERNS)}'))
-        self.declare_parameter('process.plane', defaults.plane,
-                               d(description=f'oscillation plane of the tool frame: '
-                                             f'{list(PLANES)}'))
+        self._declare('process.oscillation', defaults.oscillation,
+                      d(description=f'force oscillation pattern: {list(PATTERNS)}'))
+        self._declare('process.plane', defaults.plane,
+                      d(description=f'oscillation plane of the tool frame: {list(PLANES)}'))
+        # what the descriptors cannot say (a choice of strings), checked as at run time
+        for name in ('process.oscillation', 'process.plane'):
+            value = self.get_parameter(name).value
+            reason = check_process_value(name.split('.', 1)[1], value)
+            if reason:
+                raise StartupError(f'parameter {name} = {value!r} refused: {reason}')
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        from cleaning_cell.sim.abrasion import check_process_value  # noqa: PLC0415
-
         for prm in params:
             if prm.name.startswith('process.'):
                 value = prm.value
@@ -149,6 +214,7 @@ class SimDriver(Node):
                 reason = check_process_value(prm.name.split('.', 1)[1], value)
                 if reason:
                     return SetParametersResult(successful=False, reason=reason)
+        for prm in params:
             if prm.name == 'realtime':
                 self.sim.settings = _replace(self.sim.settings, realtime=bool(prm.value))
                 self.sim.runner.s = self.sim.settings
@@ -164,7 +230,6 @@ class SimDriver(Node):
         return ProcessParams(**values)
 
     def _build_sim(self, cell_cfg, sim_cfg) -> SimCell:
-
         folder = self.get_parameter('part_folder').value
         if folder:
             mesh, passes = load_prepared(folder)
@@ -178,9 +243,52 @@ class SimDriver(Node):
             sim.runner.s = sim.settings
         return sim
 
+    # ------------------------------------------------------------------ state file
+    def _open_state_file(self) -> None:
+        """Restore the state file if it exists (StartupError if it cannot be used), else
+        start fresh and write it."""
+        path = self._state_file
+        if os.path.exists(path):
+            try:
+                got = self.sim.load_state(path)
+            except StateFileError as exc:
+                raise StartupError(str(exc)) from None
+            self.get_logger().info(
+                f'state restored from {path}: sim time {got["sim_time"]:.3f} s, '
+                f'{got["stained"]} stained triangles, holder q '
+                f'{self.sim.joint_positions("holder").round(4).tolist()}, cleaner q '
+                f'{self.sim.joint_positions("cleaner").round(4).tolist()}')
+            return
+        try:
+            self.sim.save_state(path)
+        except OSError as exc:
+            raise StartupError(f'state file {path}: cannot be written: {exc}') from None
+        self.get_logger().info(f'no state file {path}: fresh cell state, written there')
+
+    def persist(self) -> None:
+        """Write the state file now (if one is set); a failed write is logged, not raised."""
+        if not self._state_file:
+            return
+        with self._state_lock:
+            t0 = time.perf_counter()
+            try:
+                self.sim.save_state(self._state_file)
+            except OSError as exc:
+                self.get_logger().error(f'state file {self._state_file}: write failed: {exc}')
+                return
+            self.state_write_time = time.perf_counter() - t0
+
     # ------------------------------------------------------------------ commands in
+    def _command_id(self, stamp) -> str:
+        """The header stamp ``<sec>.<nanosec>``; a zero stamp (the default) gets
+        ``0.000000000#<n>``, n counting such commands from 1, so results stay apart."""
+        cid = cv.stamp_id(stamp)
+        if stamp.sec == 0 and stamp.nanosec == 0:
+            cid = f'{cid}#{next(self._zero_ids)}'
+        return cid
+
     def on_joint_trajectory(self, arm: str, msg: JointTrajectory) -> None:
-        cid = cv.stamp_id(msg.header.stamp)
+        cid = self._command_id(msg.header.stamp)
         topic = f'{arm}/joint_trajectory'
         try:
             names, times, positions, _ = cv.arrays_from_joint_trajectory(msg)
@@ -191,7 +299,7 @@ class SimDriver(Node):
         self._enqueue(Command(topic, cid, arm, 'trajectory', (names, times, positions)))
 
     def on_contact_path(self, msg: Path) -> None:
-        cid = cv.stamp_id(msg.header.stamp)
+        cid = self._command_id(msg.header.stamp)
         cmd = Command('cleaner/contact_path', cid, 'cleaner', 'contact')
         if msg.header.frame_id not in ('', 'world'):
             self._publish_result(cmd, MotionResult(
@@ -206,13 +314,19 @@ class SimDriver(Node):
         self._enqueue(cmd)
 
     def _enqueue(self, cmd: Command) -> None:
+        with self._lock:
+            cmd.stop_epoch = self._stop_epoch
         try:
             self._queue.put_nowait(cmd)
         except queue.Full:
             self._publish_result(cmd, MotionResult('refused', 'command queue full (64)'))
 
     def on_stop(self, request, response):
-        self._stop.set()
+        with self._lock:        # the worker cannot start a command in between
+            self._stop_epoch += 1
+            active = self._active
+            self._stop_time = time.monotonic()
+            self._stop.set()
         dropped = 0
         while True:
             try:
@@ -223,38 +337,66 @@ class SimDriver(Node):
                 dropped += 1
                 self._publish_result(cmd, MotionResult('aborted', 'stopped by driver/stop '
                                                        'before it started'))
-        active = self._active
+        self.persist()
         response.success = True
-        response.message = (f'stopped {active.topic if active else "nothing"}; '
-                            f'{dropped} queued commands dropped')
+        what = f'{active.topic} {active.command_id}' if active else 'nothing'
+        response.message = f'stopped {what}; {dropped} queued commands dropped'
         return response
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
-        while True:
-            cmd = self._queue.get()
+        while not self._closing.is_set():
+            try:
+                cmd = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
             if cmd is None:
                 return
-            self._stop.clear()
-            self._active = cmd
-            t0 = time.monotonic()
             try:
-                if cmd.kind == 'trajectory':
-                    res = self.sim.move_joints(cmd.arm, *cmd.data, stop=self._stop.is_set)
-                else:
-                    res = self.sim.run_contact_path(*cmd.data, self.process(),
-                                                    stop=self._stop.is_set)
-            except Exception as exc:  # a bug must not kill the driver: report it
+                self._run(cmd)
+            except Exception as exc:  # noqa: BLE001 - the worker must not die silently
                 self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
-                res = MotionResult('aborted', f'internal error: {exc!r}')
-            res.values.setdefault('wall_time', round(time.monotonic() - t0, 4))
+
+    def _run(self, cmd: Command) -> None:
+        with self._lock:
+            if cmd.stop_epoch != self._stop_epoch or self._closing.is_set():
+                started = False
+            else:
+                started = True
+                self._stop.clear()
+                self._active = cmd
+        if not started:   # a driver/stop (or the shutdown) came after it was queued
+            reason = ('driver shutting down' if self._closing.is_set()
+                      else 'stopped by driver/stop before it started')
+            self._publish_result(cmd, MotionResult('aborted', reason))
+            return
+        t0 = time.monotonic()
+        try:
+            if cmd.kind == 'trajectory':
+                res = self.sim.move_joints(cmd.arm, *cmd.data, stop=self._stop.is_set)
+            else:
+                res = self.sim.run_contact_path(*cmd.data, self.process(),
+                                                stop=self._stop.is_set)
+        except Exception as exc:  # noqa: BLE001 - a bug must not kill the driver: report it
+            self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
+            res = MotionResult('aborted', f'internal error: {exc!r}')
+        res.values.setdefault('wall_time', round(time.monotonic() - t0, 4))
+        if self._closing.is_set() and res.outcome == 'aborted':
+            res.reason = res.reason.replace('stopped by driver/stop',
+                                            'stopped: driver shutting down')
+        with self._lock:
             self._active = None
-            self._last_problem[cmd.arm] = '' if res.ok else res.reason
+            if self._stop.is_set() and res.outcome == 'aborted':   # s from the stop request
+                res.values['stop_latency'] = round(time.monotonic() - self._stop_time, 4)
+        self._last_problem[cmd.arm] = '' if res.ok else res.reason
+        with self._gt_lock:
             self._gt_dirty = True
-            self._publish_result(cmd, res)
-            self.publish_ground_truth()
+        self._publish_result(cmd, res)
+        self.publish_ground_truth()
 
     def _publish_result(self, cmd: Command, res: MotionResult) -> None:
+        """Persist the state (the result is then true of the file too), publish the result."""
+        self.persist()
         level = {'succeeded': 'ok', 'refused': 'warn'}.get(res.outcome, 'error')
         values = {'command_id': cmd.command_id, 'command': cmd.topic, 'outcome': res.outcome,
                   'duration': float(res.duration), 'peak_force': float(res.peak_force),
@@ -288,12 +430,13 @@ class SimDriver(Node):
             mode = ('contact' if mine and active.kind == 'contact'
                     else 'trajectory' if mine else 'idle')
             problem = self._last_problem[arm]
+            values = {'mode': mode, 'active': mine, 'safety': problem or 'ok',
+                      'tracking_error': self.sim.tracking_error(arm),
+                      'sim_time': round(self.sim.time, 4), 'queued': self._queue.qsize()}
+            if self._state_file:
+                values['state_write_time'] = round(self.state_write_time, 5)
             msg.status.append(cv.diagnostic_status(
-                f'sim_driver/{arm}', 'warn' if problem else 'ok',
-                problem or 'ok',
-                {'mode': mode, 'active': mine, 'safety': problem or 'ok',
-                 'tracking_error': self.sim.tracking_error(arm),
-                 'sim_time': round(self.sim.time, 4), 'queued': self._queue.qsize()}))
+                f'sim_driver/{arm}', 'warn' if problem else 'ok', problem or 'ok', values))
         self.pub_status.publish(msg)
 
     def publish_frame(self) -> str:
@@ -311,15 +454,16 @@ class SimDriver(Node):
         try:
             response.message = f'frame {self.publish_frame()}'
             response.success = True
-        except Exception as exc:  # report, keep running
+        except Exception as exc:  # noqa: BLE001 - report, keep running
             response.success, response.message = False, f'capture failed: {exc!r}'
         return response
 
     def publish_ground_truth(self) -> None:
         """Evaluation only: stain thickness per triangle and the true part pose."""
-        if not self._gt_dirty:
-            return
-        self._gt_dirty = False
+        with self._gt_lock:
+            if not self._gt_dirty:
+                return
+            self._gt_dirty = False
         stamp = self.get_clock().now().to_msg()
         h = self.sim.thickness()
         self.pub_gt_stain.publish(cv.pointcloud2_from_fields(
@@ -329,15 +473,21 @@ class SimDriver(Node):
         self.pub_gt_pose.publish(cv.pose_stamped_from_matrix(self.sim.part_pose(), 'world',
                                                              stamp))
 
-    def destroy_node(self) -> None:
-        self._stop.set()
+    def shutdown(self) -> None:
+        """Stop the running motion and the worker (its results still published), write the
+        state, destroy the node. Call while the context is still valid."""
+        self._closing.set()
+        with self._lock:
+            self._stop_epoch += 1
+            self._stop.set()
         try:
             self._queue.put_nowait(None)
         except queue.Full:
             pass
-        self._worker.join(timeout=5.0)
+        self._worker.join(timeout=10.0)
+        self.persist()
         self.sim.close()
-        super().destroy_node()
+        self.destroy_node()
 
 
 def _replace(settings, **changes):
@@ -347,20 +497,41 @@ def _replace(settings, **changes):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
+    """Run the driver until SIGINT or SIGTERM: then stop the motion, write the state file and
+    exit 0. A bad parameter or state file: one line on stderr, exit 2; a bad config or part:
+    exit 1."""
+    quit_ = threading.Event()
+
+    def on_signal(signum, frame) -> None:
+        quit_.set()
+    # our own handlers, not rclpy's: rclpy's shuts the context down at once, under the feet of
+    # the worker thread and the timers (publishing into an invalid context)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    code = 0
     try:
         node = SimDriver()
-        rclpy.spin(node)
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        while not quit_.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except StartupError as exc:
+        print(f'sim_driver: {exc}', file=sys.stderr)
+        code = 2
     except (ConfigError, MeshError, ValueError) as exc:
         print(f'sim_driver: {exc}', file=sys.stderr)
-        raise SystemExit(1) from None
+        code = 1
     finally:
         if node is not None:
-            node.destroy_node()
+            node.shutdown()
         rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)
 
 
 if __name__ == '__main__':
