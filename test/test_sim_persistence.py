@@ -102,3 +102,114 @@ def test_foreign_and_corrupt_state_files_are_refused(used_cell, mesh, tmp_path):
         np.testing.assert_array_equal(cell.joint_positions('holder'), q)
     finally:
         cell.close()
+
+
+# ------------------------------------------------------------------ the node across a SIGKILL
+
+@pytest.fixture
+def probe():
+    rclpy = pytest.importorskip('rclpy')
+    import sys  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / 'contract'))
+    from driver_probe import Probe  # noqa: PLC0415
+
+    rclpy.init()
+    p = Probe()
+    from sensor_msgs.msg import PointCloud2  # noqa: PLC0415
+
+    from cleaning_cell.qos import LATCHED  # noqa: PLC0415
+
+    p.stains = []
+    p.node.create_subscription(PointCloud2, 'ground_truth/stain', p.stains.append, LATCHED)
+    yield p
+    p.node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def start_driver(state_file):
+    from graph_utils import NodeProcess  # noqa: PLC0415
+
+    return NodeProcess('cleaning_cell.nodes.sim_driver',
+                       ['--ros-args', '-p', f'state_file:={state_file}']).start()
+
+
+def forget(probe):
+    probe.joint_states = dict.fromkeys(probe.joint_states)
+    probe.part_pose = None
+    probe.stains.clear()
+
+
+def thickness(probe):
+    from cleaning_cell import conversions as cv  # noqa: PLC0415
+
+    probe.wait(lambda: probe.stains, 30, 'ground_truth/stain')
+    return cv.fields_from_pointcloud2(probe.stains[-1])['thickness'].astype(float)
+
+
+@pytest.mark.graph
+def test_driver_restarted_after_sigkill_keeps_paint_and_joints(probe, tmp_path):
+    import signal  # noqa: PLC0415
+
+    from test_sim_cell import path_on_part  # noqa: PLC0415
+
+    from cleaning_cell import conversions as cv  # noqa: PLC0415
+    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+
+    state = tmp_path / 'cell_state.npz'
+    drv = start_driver(state)
+    try:
+        h_start = thickness(probe)
+        assert state.exists(), drv.output()              # fresh state written at start
+        assert f'no state file {state}' in drv.output()
+        probe.wait(lambda: probe.part_pose is not None, 30, 'the part pose')
+        poses, _ = path_on_part(build_part(demo_part_name()).mesh,        # over stained faces
+                                cv.matrix_from_pose(probe.part_pose.pose),
+                                np.linspace(0.09, 0.13, 15), 0.06)
+        res = probe.send_path(np.zeros(len(poses)), poses)       # abrades paint
+        assert res['outcome'] == 'succeeded', res
+        names = probe.names('holder')
+        q = probe.settle('holder')
+        q[6] += 0.3 if q[6] < 2.5 else -0.3
+        res = probe.send_trajectory('holder', names, [1.0], [q])
+        assert res['outcome'] == 'succeeded', res
+        before = {a: probe.settle(a) for a in ('holder', 'cleaner')}
+        probe.wait(lambda: len(probe.stains) >= 3, 30, 'the stain after both commands')
+        h_before = thickness(probe)
+        assert (h_before < h_start - 1e-9).sum() > 20               # paint came off
+        probe.status = None
+        probe.wait(lambda: probe.status is not None, 10, 'driver/status')
+        write = float(cv.values_from_diagnostic(probe.status.status[0])['state_write_time'])
+        print(f'state file write in the driver: {write * 1000:.1f} ms')
+        assert 0.0 < write < 0.5
+    finally:
+        os.killpg(drv.proc.pid, signal.SIGKILL)               # no shutdown, no last write
+        drv.proc.wait(10)
+    forget(probe)
+    drv = start_driver(state)
+    try:
+        for arm, q in before.items():
+            np.testing.assert_allclose(probe.settle(arm), q, atol=1e-6, err_msg=arm)
+        np.testing.assert_array_equal(thickness(probe), h_before)
+        assert f'state restored from {state}' in drv.output()
+    finally:
+        assert drv.stop() == 0, drv.output()[-3000:]
+
+
+@pytest.mark.graph
+def test_driver_refuses_a_corrupt_state_file(tmp_path):
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    from graph_utils import ROOT  # noqa: PLC0415
+
+    bad = tmp_path / 'bad.npz'
+    bad.write_bytes(b'not an npz file')
+    run = subprocess.run([sys.executable, '-m', 'cleaning_cell.nodes.sim_driver', '--ros-args',
+                          '-p', f'state_file:={bad}'], capture_output=True, text=True,
+                         timeout=120, cwd=str(ROOT), env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert run.returncode == 2, run.stderr
+    assert f'sim_driver: state file {bad}: not a readable .npz state file' in run.stderr
+    assert 'Traceback' not in run.stderr
+    assert bad.read_bytes() == b'not an npz file'              # left as it was
