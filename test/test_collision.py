@@ -50,6 +50,36 @@ def test_allowed_pairs_table():
     assert {' / '.join(sorted(p)) for p in CONTACT_PAIRS} == {'part / tool tip'}
 
 
+def test_links_two_apart_never_touch():
+    """Why ALLOWED_PAIRS holds links two apart: their URDF meshes (not the hulls) stay apart
+    within the joint limits."""
+    import os
+
+    import coal
+    import pinocchio as pin
+
+    from cleaning_cell.core.robots import iiwa_urdf_path
+
+    urdf = iiwa_urdf_path()
+    model = pin.buildModelFromUrdf(urdf)
+    geom = pin.buildGeomFromUrdf(model, urdf, pin.COLLISION,
+                                 package_dirs=[os.path.dirname(urdf)])
+    data, gdata = model.createData(), pin.GeometryData(geom)
+    rng = np.random.default_rng(2)
+    worst = np.inf
+    for _ in range(300):
+        q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit)
+        q[5] = rng.choice([-1, 1]) * rng.uniform(1.8, model.upperPositionLimit[5])  # joint 6
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, geom, gdata)
+        for a in range(6):
+            ga, gb = geom.geometryObjects[a], geom.geometryObjects[a + 2]
+            worst = min(worst, coal.distance(ga.geometry, gdata.oMg[a], gb.geometry,
+                                             gdata.oMg[a + 2], coal.DistanceRequest(),
+                                             coal.DistanceResult()))
+    assert worst > 0.02, worst
+
+
 def test_home_is_clear(cc):
     assert cc.collisions(Q_HOLDER, Q_CLEANER) == []
     assert cc.is_valid(Q_HOLDER, Q_CLEANER)

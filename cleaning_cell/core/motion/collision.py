@@ -35,6 +35,11 @@ TOOL_TIP_THICKNESS = 0.004
 def _allowed_pairs() -> frozenset[frozenset[str]]:
     pairs = [(f'{arm} {LINKS[i]}', f'{arm} {LINKS[i + 1]}')            # adjacent links
              for arm in ARMS for i in range(N_JOINTS)]
+    # links two apart: within the joint limits their meshes stay >= 30 mm apart (sampled in
+    # test_collision.py), but the convex hulls of link_5 and link_7 overlap near joint 6's
+    # limits (the wrist poses of contact paths), so they are not checked
+    pairs += [(f'{arm} {LINKS[i]}', f'{arm} {LINKS[i + 2]}')
+              for arm in ARMS for i in range(N_JOINTS - 1)]
     pairs += [('part', 'holder link_6'), ('part', 'holder link_7')]     # the grasp
     pairs += [(tool, f'cleaner {link}') for tool in ('tool tip', 'tool shank')
               for link in ('link_6', 'link_7')]                           # the tool mount
