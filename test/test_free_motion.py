@@ -137,6 +137,10 @@ def test_goal_in_collision(planner, cc, mesh):
     out[3] = -2.5  # beyond joint 4's limit (2.09 rad)
     r = planner.plan('cleaner', Q_CLEANER, out, Q_HOLDER)
     assert not r.ok and 'joint limits' in r.reason
+    at_limit = Q_CLEANER.copy()
+    at_limit[5] = cc.upper['cleaner'][5] + 1e-4  # a measured start overshooting a limit
+    r = planner.plan('cleaner', at_limit, Q_CLEANER, Q_HOLDER)
+    assert r.ok and np.isclose(r.q[0, 5], cc.upper['cleaner'][5]), r.reason
 
 
 def test_escape_from_contact(planner, cc, mesh):

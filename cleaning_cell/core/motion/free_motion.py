@@ -25,6 +25,9 @@ LEVER = 1.2
 #: The planner checks motions this many times coarser than max_step; the final path is then
 #: re-validated at max_step (and planned again at the fine resolution if that fails).
 COARSE = 3.0
+#: rad; a start or goal this far outside a joint limit (a measured position at the limit) is
+#: clamped onto it, farther is refused.
+LIMIT_TOLERANCE = 0.01
 
 
 @dataclass(frozen=True)
@@ -141,7 +144,8 @@ class FreeMotionPlanner:
     def plan(self, arm: str, q_from: ArrayLike, q_to: ArrayLike, q_other: ArrayLike,
              tool_contact_first: float = 0.0) -> FreeMotion:
         """A collision-free trajectory of ``arm`` from q_from (7,) to q_to (7,) rad while the
-        other arm stays at q_other (7,).
+        other arm stays at q_other (7,). A start or goal up to :data:`LIMIT_TOLERANCE` outside
+        the joint limits is clamped onto them (the trajectory starts at the clamped start).
 
         ``tool_contact_first`` (m): the first this-many metres of travel may keep tool-face
         contact with the part (an escape out of a contact path; no margin applies there).
@@ -168,8 +172,10 @@ class FreeMotionPlanner:
 
         lo, hi = cc.lower[arm], cc.upper[arm]
         for name, v in (('start', qa), ('goal', qb)):
-            if (v < lo - 1e-9).any() or (v > hi + 1e-9).any():
-                return fail(f'{name} {np.round(v, 3).tolist()} outside the {arm} joint limits')
+            if (v < lo - LIMIT_TOLERANCE).any() or (v > hi + LIMIT_TOLERANCE).any():
+                return fail(f'{name} {np.round(v, 4).tolist()} outside the {arm} joint limits '
+                            f'{np.round(lo, 4).tolist()}..{np.round(hi, 4).tolist()}')
+        qa, qb = np.clip(qa, lo, hi), np.clip(qb, lo, hi)  # a measured start may overshoot
         margin = s.collision_margin
         if not cc.is_valid(*pair(qb), margin=margin):
             return fail(f'goal in collision (margin {margin * 1000:.0f} mm): '
