@@ -12,9 +12,11 @@ NODES = [
     'perception = cleaning_cell.nodes.perception:main',
     'trajectory_generator = cleaning_cell.nodes.trajectory_generator:main',
     'setup_planner = cleaning_cell.nodes.setup_planner:main',
+    'cell_manager = cleaning_cell.nodes.cell_manager:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',
+    'job_client = cleaning_cell.tools.job_client:main',
 ]
 
 setup(

@@ -1,5 +1,5 @@
 """Graph test: the setup_planner node plans from a published stain map; its plan/setups,
-plan/assignment and cell/status must match the core planner run on the same map, with the
+plan/assignment and setup_planner/status must match the core planner run on the same map, with the
 same parameters; uncoverable patches are reported; bad parameters and requests are refused."""
 from __future__ import annotations
 
@@ -54,9 +54,9 @@ class Probe:
     def __init__(self):
         self.node = rclpy.create_node('setup_planner_probe')
         self.got: dict[str, list] = {'plan/setups': [], 'plan/assignment': [],
-                                     'plan/markers': [], 'cell/status': []}
+                                     'plan/markers': [], 'setup_planner/status': []}
         for topic, typ in (('plan/setups', PoseArray), ('plan/assignment', PointCloud2),
-                           ('plan/markers', MarkerArray), ('cell/status', DiagnosticStatus)):
+                           ('plan/markers', MarkerArray), ('setup_planner/status', DiagnosticStatus)):
             self.node.create_subscription(typ, topic, self.got[topic].append, LATCHED)
         self.pub = self.node.create_publisher(PointCloud2, 'stain/patches', LATCHED)
         self.plan = self.node.create_client(Trigger, 'setup_planner/plan')
@@ -81,10 +81,10 @@ class Probe:
 
     def latest_status(self, phase):
         def ok():
-            return self.got['cell/status'] and conv.values_from_diagnostic(
-                self.got['cell/status'][-1]).get('phase') == phase
-        wait_for(ok, 60, f'cell/status phase {phase}', spin=self.spin)
-        return self.got['cell/status'][-1]
+            return self.got['setup_planner/status'] and conv.values_from_diagnostic(
+                self.got['setup_planner/status'][-1]).get('phase') == phase
+        wait_for(ok, 60, f'setup_planner/status phase {phase}', spin=self.spin)
+        return self.got['setup_planner/status'][-1]
 
 
 def check_against_core(probe, plan, part, n_before):

@@ -4,7 +4,7 @@ cleans from the latest stain map; publishes the plan, RViz markers and the cell 
 Subscribes ``stain/patches`` (PointCloud2, frame ``part``) and ``part/pose`` (PoseStamped,
 world). Publishes ``plan/setups`` (PoseArray of T_world_part, execution order),
 ``plan/assignment`` (PointCloud2: triangle_id, setup_index (-1 = uncoverable), passes, x, y, z),
-``plan/markers`` (MarkerArray) and ``cell/status`` (DiagnosticStatus). Service
+``plan/markers`` (MarkerArray) and ``setup_planner/status`` (DiagnosticStatus). Service
 ``setup_planner/plan`` (std_srvs/Trigger) plans from the latest stain map. Parameters: every key
 of ``config/planner.yaml`` (``cost.setup_time``, ``sampling.method``, ...), validated by the
 same core code that reads the file.
@@ -184,7 +184,7 @@ class SetupPlannerNode(Node):
         self.pub_setups = self.create_publisher(PoseArray, 'plan/setups', LATCHED)
         self.pub_assign = self.create_publisher(PointCloud2, 'plan/assignment', LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, 'plan/markers', LATCHED)
-        self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
+        self.pub_status = self.create_publisher(DiagnosticStatus, 'setup_planner/status', LATCHED)
         self.create_service(Trigger, 'setup_planner/plan', self.on_plan,
                             callback_group=self._planning)
         self._status('idle', 'ok', f'ready: part {self.mesh.name!r} ({self.mesh.n_faces} '

@@ -1,62 +1,68 @@
-"""trajectory_generator: executes pass i of setup k of the current plan on the driver contract
-(holder move, approach, contact paths with the process parameters, repositioning, retreat) and
-reports the outcome; publishes the planned paths as markers.
+"""trajectory_generator: executes the job's motions on the driver contract with the one pass
+executor (core/job/executor.py): a pass of the current plan (the holder presents the part when
+the setup changes, then approach, contact paths with the process parameters, repositioning,
+retreat, each free move checked for collisions and planned around obstacles when its straight
+line is not clear, a failed motion recovered from by backing out and re-approaching), a setup
+change alone, or parking both arms at their observation poses. Publishes the planned paths as
+markers.
 
 Request (``trajectory/execute``, std_msgs/String, JSON, schema version 1)::
 
     {"schema": "cleaning_cell/trajectory_request", "version": 1, "request_id": "r1",
-     "setup_index": 0, "pass": 1}
+     "action": "pass", "setup_index": 0, "pass": 1}
 
-``setup_index`` is 0-based (the order of ``plan/setups``), ``pass`` is 1-based (pass k covers the
-setup's patches needing at least k passes). Result (``trajectory/result``, String, JSON)::
+``action`` is ``pass`` (default; needs ``setup_index`` 0-based in the order of ``plan/setups``
+and ``pass`` 1-based: pass k covers the setup's patches needing at least k passes),
+``present`` (``setup_index``) or ``park``. Every request is acknowledged at once on
+``trajectory/result`` with ``"outcome": "accepted"`` (or ``refused`` with the reason), then
+answered with its final result; a request re-sent with the same ``request_id`` is answered
+again, never executed twice. Result (``trajectory/result``, String, JSON)::
 
     {"schema": "cleaning_cell/trajectory_result", "version": 1, "request_id": "r1",
-     "setup_index": 0, "pass": 1, "outcome": "succeeded" | "aborted" | "refused",
+     "action": "pass", "setup_index": 0, "pass": 1,
+     "outcome": "accepted" | "succeeded" | "partial" | "aborted" | "refused",
      "reason": "", "holder_moved": true, "duration": 12.3,
-     "commands": [{"command_id": "...", "command": "cleaner/contact_path", "kind": "contact",
-                   "outcome": "succeeded", "duration": 3.1, "peak_force": 10.4, "reason": ""}],
+     "commands": [{"kind": "contact", "command": "cleaner/contact_path",
+                   "outcome": "succeeded", "reason": "", "duration": 3.1, "peak_force": 10.4,
+                   "method": "", "planning_time": 0.0, "contact_time": 3.0}],
      "plan": {"target_patches": 120, "contact_segments": 2, "repositioning_moves": 1,
               "contact_time": 20.1, "repositioning_time": 14.2, "coverage": 1.0,
               "target_area_m2": 0.001, "overlap_m2": 0.0004, "unreachable_patch_ids": [],
               "uncovered_patch_ids": [], "planning_time": 0.2, "notes": []}}
+
+``partial``: some motion failed and the pass went on after recovering (the reasons are listed).
 """
 from __future__ import annotations
 
 import json
+import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, PoseArray, PoseStamped
-from nav_msgs.msg import Path
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
     ParameterType,
     SetParametersResult,
 )
-from rcl_interfaces.srv import SetParameters
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState, PointCloud2
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import ColorRGBA, String
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.joint_path import retime_start, time_path
+from cleaning_cell.core.job.executor import PassExecutor
 from cleaning_cell.core.mesh import MeshError
 from cleaning_cell.core.oscillation import (
     CHOICES,
     LIMITS,
     ProcessParameters,
-    driver_parameters,
     overlay_pattern,
     process_from_config,
     validate_process,
@@ -71,46 +77,23 @@ from cleaning_cell.core.pass_planner import (
 from cleaning_cell.core.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.transforms import invert, rotation_angle
-from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
+from cleaning_cell.inprocess import make_free_motions
+from cleaning_cell.nodes.driver_client import DriverArms
+from cleaning_cell.qos import COMMAND, LATCHED
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
 SCHEMA_VERSION = 1
-TOPICS = {'holder': 'holder/joint_trajectory', 'cleaner': 'cleaner/joint_trajectory',
-          'contact': 'cleaner/contact_path'}
-
-
-@dataclass
-class Step:
-    """One command of a job: a joint move of an arm, the process parameters, or a contact path."""
-
-    kind: str                           # holder | params | approach | contact | transit | retreat
-    motion: object = None               # core Motion (cleaner steps)
-    q_target: np.ndarray | None = None  # holder target
-    expected: float = 0.0               # planned duration, s
-    command_id: str = ''                # set when the command is sent
-    command: str = ''
-    started: float = 0.0                # became the current step (monotonic s)
-    sent_at: float = 0.0                # command sent
-    result: dict = field(default_factory=dict)
-
-
-@dataclass
-class Job:
-    request_id: str
-    setup_index: int
-    pass_number: int
-    plan: PassPlan
-    steps: list[Step]
-    index: int = 0
-    started: float = 0.0
-    holder_moved: bool = False
+#: request actions and the integer fields (with their minimum) each needs
+ACTIONS = {'pass': (('setup_index', 0), ('pass', 1)), 'present': (('setup_index', 0),),
+           'park': ()}
 
 
 class TrajectoryGenerator(Node):
-    """Plans passes of the current plan (core PassPlanner) and executes them step by step, each
-    command waiting for its ``driver/result``."""
+    """Plans passes of the current plan (core PassPlanner) and executes them with the one pass
+    executor (core/job/executor.py) over the driver contract, in a worker thread so the node
+    keeps answering (markers, cancel, parameters) while a pass runs."""
 
     def __init__(self) -> None:
         super().__init__('trajectory_generator')
@@ -134,32 +117,33 @@ class TrajectoryGenerator(Node):
         self.patches: dict[int, SetupPatches] = {}
         self.uncoverable = np.zeros(0, np.int64)
         self.plans: dict[tuple[int, int], PassPlan] = {}
-        self.q_now: dict[str, np.ndarray | None] = {'cleaner': None, 'holder': None}
         self.part_pose: np.ndarray | None = None
-        self.job: Job | None = None
-        self._last_stamp = 0
-        self._params_future = None
+        self._lock = threading.Lock()
+        self._busy: str | None = None                   # request id running
+        self._done: dict[str, str] = {}                 # request id -> its result document
+        self._cancel = threading.Event()
 
-        self.pub_traj = {a: self.create_publisher(JointTrajectory, f'{a}/joint_trajectory',
-                                                  COMMAND) for a in ('cleaner', 'holder')}
-        self.pub_path = self.create_publisher(Path, 'cleaner/contact_path', COMMAND)
+        driver = self.get_parameter('driver_node').value
+        self.arms = DriverArms(self, self.prefix, driver,
+                               self.get_parameter('timeout_factor').value,
+                               self.get_parameter('timeout_margin').value)
+        self.motions = make_free_motions(self.cell, self.mesh, self.grasp,
+                                         {'cleaner': self.settings.joint_speed,
+                                          'holder': self.holder_speed})
+        self.executor_ = PassExecutor(self.arms, self.planner, self.motions,
+                                      holder_speed=self.holder_speed,
+                                      cancelled=self._cancel.is_set)
         self.pub_result = self.create_publisher(String, 'trajectory/result', COMMAND)
         self.pub_markers = self.create_publisher(MarkerArray, 'trajectory/markers', LATCHED)
         self.create_subscription(PoseArray, 'plan/setups', self.on_setups, LATCHED)
         self.create_subscription(PointCloud2, 'plan/assignment', self.on_assignment, LATCHED)
         self.create_subscription(PoseStamped, 'part/pose', self.on_part_pose, LATCHED)
-        for arm in ('cleaner', 'holder'):
-            self.create_subscription(JointState, f'{arm}/joint_states',
-                                     lambda msg, a=arm: self.on_joint_state(a, msg), SENSOR)
-        self.create_subscription(DiagnosticStatus, 'driver/result', self.on_driver_result,
-                                 COMMAND)
         self.create_subscription(String, 'trajectory/execute', self.on_execute, COMMAND)
         self.create_service(Trigger, 'trajectory_generator/cancel', self.on_cancel)
-        driver = self.get_parameter('driver_node').value
-        self.param_client = self.create_client(SetParameters, f'{driver}/set_parameters')
-        self.create_timer(0.05, self.on_tick)
+        self.create_timer(0.2, self.on_tick)
         self.get_logger().info(f'trajectory generator ready: part {self.mesh.name!r} with '
-                               f'{self.mesh.n_faces} triangles, driver {driver!r}')
+                               f'{self.mesh.n_faces} triangles, driver {driver!r}, free moves '
+                               f'{type(self.motions).__name__}')
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
@@ -170,9 +154,8 @@ class TrajectoryGenerator(Node):
         self.declare_parameter('part_folder', '', d(description='a prepared part folder '
                                                     '(mesh.ply + stain.npy)', read_only=True))
         self.declare_parameter('driver_node', 'sim_driver',
-                               d(description='the driver node: commands wait until it '
-                                             'subscribes; its process.* parameters are set '
-                                             'before a contact path', read_only=True))
+                               d(description='the driver node: its process.* parameters are '
+                                             'set before a contact path', read_only=True))
         for arm in ('cleaner', 'holder'):
             self.declare_parameter(f'{arm}.joint_prefix',
                                    self.cell.get_str(f'robots.{arm}.joint_prefix'),
@@ -180,10 +163,12 @@ class TrajectoryGenerator(Node):
                                      read_only=True))
         self.declare_parameter('timeout_factor', 3.0, d(
             description='a command fails without a result within factor x planned duration '
-                        '+ timeout_margin', type=ParameterType.PARAMETER_DOUBLE,
+                        '+ timeout_margin (then driver/stop is called)',
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
             floating_point_range=[FloatingPointRange(from_value=1.0, to_value=100.0)]))
         self.declare_parameter('timeout_margin', 30.0, d(
             description='s added to every command timeout', type=ParameterType.PARAMETER_DOUBLE,
+            read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
         self.declare_parameter('holder_tolerance', 0.01, d(
             description='rad: the holder is at its setup target (no move) within this',
@@ -200,7 +185,7 @@ class TrajectoryGenerator(Node):
             description='deg an observed grasp may turn from the config grasp',
             type=ParameterType.PARAMETER_DOUBLE,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=90.0)]))
-        self.declare_parameter('prefetch', True, d(
+        self.declare_parameter('prefetch', False, d(
             description='plan every pass of a new plan in the background (markers)'))
         defaults = process_from_config(load_config('process.yaml'))
         for name, (lo, hi) in LIMITS.items():
@@ -232,7 +217,7 @@ class TrajectoryGenerator(Node):
                 validate_process(values, 'trajectory_generator')
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-            if self.job is not None:
+            if self._busy is not None:
                 return SetParametersResult(successful=False,
                                            reason='a pass is running: process parameters '
                                                   'apply to the next request')
@@ -240,7 +225,6 @@ class TrajectoryGenerator(Node):
         return SetParametersResult(successful=True)
 
     def _load_part(self):
-
         folder = self.get_parameter('part_folder').value
         if folder:
             mesh, _ = load_prepared(folder)
@@ -259,8 +243,9 @@ class TrajectoryGenerator(Node):
             self.get_logger().error(f'plan/setups in frame {msg.header.frame_id!r}: expected '
                                     f'world; ignored')
             return
-        self.setups = setups
-        self.plans.clear()
+        with self._lock:
+            self.setups = setups
+            self.plans.clear()
         self.get_logger().info(f'plan: {len(setups)} setups')
         self._publish_markers()
 
@@ -277,38 +262,34 @@ class TrajectoryGenerator(Node):
             self.get_logger().error(f'plan/assignment names triangle {int(ids.max())} but part '
                                     f'{self.mesh.name!r} has {self.mesh.n_faces}; ignored')
             return
-        self.patches, self.uncoverable = patches, uncoverable
-        self.plans.clear()
+        with self._lock:
+            self.patches, self.uncoverable = patches, uncoverable
+            self.plans.clear()
         self.get_logger().info(f'assignment: {sum(len(p.patch_ids) for p in patches.values())} '
                                f'patches in {len(patches)} setups, {len(uncoverable)} '
                                f'uncoverable')
 
-    def on_joint_state(self, arm: str, msg: JointState) -> None:
-        names, pos, _ = cv.arrays_from_joint_state(msg)
-        want = [f'{self.prefix[arm]}{i}' for i in range(1, 8)]
-        if all(n in names for n in want):
-            self.q_now[arm] = np.array([pos[names.index(n)] for n in want])
-
     def on_part_pose(self, msg: PoseStamped) -> None:
+        """The grasp as observed: part/pose (ICP) in the holder's flange frame, from the
+        holder's joint state (only while the holder stands still)."""
         try:
             T = cv.matrix_from_pose(msg.pose)
         except ValueError as exc:
             self.get_logger().error(f'part/pose rejected: {exc}')
             return
         self.part_pose = T
-        q = self.q_now['holder']
-        job = self.job
-        busy = (job is not None and job.index < len(job.steps)
-                and job.steps[job.index].kind == 'holder')
-        if self.get_parameter('grasp_source').value != 'observed' or q is None or busy:
+        if (self.get_parameter('grasp_source').value != 'observed'
+                or not self.arms.has_state('holder') or self._busy is not None):
             return
-        grasp = invert(self.holder.T_world_base @ self.holder.fk_flange(q)) @ T
+        q = self.arms.joint_positions('holder')
+        grasp = invert(self.holder.fk_world(q)) @ T
         off = float(np.linalg.norm(grasp[:3, 3] - self.grasp_config[:3, 3]))
         ang = rotation_angle(grasp[:3, :3], self.grasp_config[:3, :3])
         if (off <= self.get_parameter('grasp_tolerance').value
                 and ang <= np.radians(self.get_parameter('grasp_tolerance_deg').value)):
             self.grasp = grasp
             self.planner.T_flange_part = grasp
+            self.motions.set_grasp(grasp)
         else:
             self.get_logger().warn(f'observed grasp {off * 1000:.1f} mm / {np.degrees(ang):.1f} '
                                    f'deg from the config: kept the config grasp')
@@ -326,206 +307,121 @@ class TrajectoryGenerator(Node):
         if problem:
             self._reply(req, 'refused', problem)
             return
-        if self.job is not None:
-            self._reply(req, 'refused', f'busy with request {self.job.request_id!r}')
-            return
+        rid = str(req.get('request_id', ''))
+        with self._lock:
+            if rid and rid in self._done:                 # a re-sent request: same answer
+                self.pub_result.publish(String(data=self._done[rid]))
+                return
+            if self._busy is not None:
+                if rid == self._busy:
+                    self._reply(req, 'accepted', 'running')
+                else:
+                    self._reply(req, 'refused', f'busy with request {self._busy!r}')
+                return
+            action = req.get('action', 'pass')
+            if action == 'pass':
+                problem = self._check_pass(req)
+                if problem:
+                    self._reply(req, 'refused', problem)
+                    return
+            self._busy = rid
+            self._cancel.clear()
+        self._reply(req, 'accepted', '')
+        threading.Thread(target=self._run, args=(req,), name=f'request {rid}',
+                         daemon=True).start()
+
+    def _check_pass(self, req: dict) -> str:
         k, i = int(req['setup_index']), int(req['pass'])
-        if self.setups is None or not self.patches:
-            self._reply(req, 'refused', 'no plan yet (plan/setups and plan/assignment)')
-            return
+        if self.setups is None:
+            return 'no plan yet (plan/setups and plan/assignment)'
+        if not self.patches and self.uncoverable.size == 0:
+            return 'no plan yet (plan/setups and plan/assignment)'
         if not 0 <= k < len(self.setups):
-            self._reply(req, 'refused', f'setup_index {k} outside the plan\'s '
-                                        f'{len(self.setups)} setups')
-            return
+            return f'setup_index {k} outside the plan\'s {len(self.setups)} setups'
         if k not in self.patches or i > self.patches[k].max_passes:
             top = self.patches[k].max_passes if k in self.patches else 0
-            self._reply(req, 'refused', f'setup {k} needs {top} passes: no pass {i}')
-            return
-        plan = self._plan(k, i)
-        holder = self.planner.holder_target(self.setups[k], self.q_now['holder'])
-        if not plan.contacts:
-            self._reply(req, 'refused', 'no patch of the pass is reachable: '
-                                        + '; '.join(plan.notes), plan)
-            return
-        if holder is None or not holder.success:
-            self._reply(req, 'refused', f'the holding arm cannot present the part in setup '
-                                        f'{k} (pose IK failed)', plan)
-            return
-        self.job = self._make_job(req, plan, holder.q)
-        self._publish_markers(current=(k, i))
-        self.get_logger().info(f'request {self.job.request_id!r}: setup {k} pass {i}, '
-                               f'{len(self.job.steps)} steps, {plan.n_segments} contact '
-                               f'segments, coverage {plan.coverage.coverage:.4f}')
-        self._next()
+            return f'setup {k} needs {top} passes: no pass {i}'
+        return ''
+
+    def _run(self, req: dict) -> None:
+        t0 = time.monotonic()
+        action = req.get('action', 'pass')
+        plan = None
+        holder_moved = False
+        commands: list[dict] = []
+        try:
+            if action == 'park':
+                commands = [c.as_dict() for c in self.executor_.park()]
+                outcome = 'succeeded' if all(c['outcome'] == 'succeeded' for c in commands) \
+                    else 'aborted'
+                reason = '; '.join(c['reason'] for c in commands if c['reason'])
+            elif action == 'present':
+                outcome, reason, commands = self._present(int(req['setup_index']))
+                holder_moved = bool(commands)
+            else:
+                k, i = int(req['setup_index']), int(req['pass'])
+                outcome, reason, pre = self._present(k)
+                holder_moved = bool(pre)
+                commands = pre
+                if outcome == 'succeeded':
+                    plan = self._plan_now(k, i)
+                    self._publish_markers(current=(k, i))
+                    if not plan.contacts:
+                        outcome, reason = 'refused', ('no patch of the pass is reachable: '
+                                                      + '; '.join(plan.notes))
+                    else:
+                        out = self.executor_.run(plan, self._process())
+                        commands += [c.as_dict() for c in out.commands]
+                        outcome, reason = out.outcome, out.reason
+        except Exception as exc:  # a bug must not kill the node: report it
+            self.get_logger().error(f'request {req.get("request_id")!r}: {exc!r}')
+            outcome, reason = 'aborted', f'internal error: {exc!r}'
+        self._reply(req, outcome, reason, plan, commands, holder_moved, time.monotonic() - t0,
+                    final=True)
+
+    def _present(self, k: int) -> tuple[str, str, list[dict]]:
+        if self.setups is None or not 0 <= k < len(self.setups):
+            return 'refused', f'no setup {k} in the plan', []
+        q_seed = self.arms.joint_positions('holder')
+        target = self.planner.holder_target(self.setups[k], q_seed)
+        if target is None or not target.success:
+            return 'refused', (f'the holding arm cannot present the part in setup {k} (pose IK '
+                               f'failed)'), []
+        tol = self.get_parameter('holder_tolerance').value
+        cmds = [c.as_dict() for c in self.executor_.present(target.q, tolerance=tol)]
+        bad = [c for c in cmds if c['outcome'] != 'succeeded']
+        if bad:
+            return 'aborted', f'{bad[-1]["kind"]}: {bad[-1]["reason"]}', cmds
+        return 'succeeded', '', cmds
+
+    def _plan_now(self, k: int, i: int) -> PassPlan:
+        """Pass i of setup k on the part where it is now: the holder's joint state x the grasp
+        (as observed), never the plan's nominal pose nor any ground truth."""
+        with self._lock:
+            sp = self.patches[k]
+        T_world_part = self.holder.fk_world(self.arms.joint_positions('holder')) @ self.grasp
+        self.planner.process = self._process()
+        plan = self.planner.plan_pass(T_world_part, sp.pass_patches(i), i, k,
+                                      q_start=self.arms.joint_positions('cleaner'), holder=None)
+        with self._lock:
+            self.plans[(k, i)] = plan
+        return plan
 
     def on_cancel(self, request, response):
-        if self.job is None:
+        rid = self._busy
+        if rid is None:
             response.success, response.message = False, 'nothing running'
-        else:
-            rid = self.job.request_id
-            self._finish('aborted', 'cancelled (the running command completes on the driver)')
-            response.success, response.message = True, f'cancelled request {rid!r}'
+            return response
+        self._cancel.set()
+        self.arms.cancelled.set()
+        stopped = self.arms.stop()
+        response.success, response.message = True, f'cancelled request {rid!r}; {stopped}'
         return response
 
-    def _plan(self, k: int, i: int) -> PassPlan:
-        key = (k, i)
-        if key not in self.plans:
-            sp = self.patches[k]
-            self.planner.process = self._process()
-            self.plans[key] = self.planner.plan_pass(self.setups[k], sp.pass_patches(i), i, k,
-                                                     holder=None)
-        return self.plans[key]
-
-    def _make_job(self, req: dict, plan: PassPlan, q_holder: np.ndarray) -> Job:
-        steps = []
-        qh = self.q_now['holder']
-        tol = self.get_parameter('holder_tolerance').value
-        if qh is None or np.abs(qh - q_holder).max() > tol:
-            steps.append(Step('holder', q_target=q_holder))
-        contact_seen = False
-        for m in plan.motions:
-            if m.kind == 'contact' and not contact_seen:
-                steps.append(Step('params'))
-                contact_seen = True
-            steps.append(Step(m.kind, motion=m, expected=m.duration))
-        return Job(str(req.get('request_id', '')), int(req['setup_index']), int(req['pass']),
-                   plan, steps, started=time.monotonic(),
-                   holder_moved=steps[0].kind == 'holder')
-
-    # ------------------------------------------------------------------ execution
-    def _stamp(self) -> Time:
-        """A unique, increasing header stamp (the command id)."""
-        ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
-        self._last_stamp = ns
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def _timeout(self, step: Step) -> float:
-        return (self.get_parameter('timeout_factor').value * step.expected
-                + self.get_parameter('timeout_margin').value)
-
-    def _next(self) -> None:
-        job = self.job
-        if job is None:
-            return
-        if job.index >= len(job.steps):
-            self._finish('succeeded')
-            return
-        step = job.steps[job.index]
-        step.started = time.monotonic()
-        self._send(step)
-
-    def _send(self, step: Step) -> None:
-        """Send the step's command if its receiver is there (else on_tick retries)."""
-        vlim = self.settings.joint_speed
-        if step.kind == 'params':
-            step.command = f'{self.get_parameter("driver_node").value}/set_parameters'
-            if self.param_client.service_is_ready():
-                self._send_params(step)
-            return
-        arm = 'holder' if step.kind == 'holder' else 'cleaner'
-        pub = self.pub_path if step.kind == 'contact' else self.pub_traj[arm]
-        step.command = TOPICS['contact' if step.kind == 'contact' else arm]
-        if not self._driver_listens(pub, step.command):
-            return
-        stamp = self._stamp()
-        step.command_id = cv.stamp_id(stamp)
-        step.sent_at = time.monotonic()
-        if step.kind == 'holder':
-            q0 = self.q_now['holder'] if self.q_now['holder'] is not None else self.holder.home
-            t = time_path(np.stack([q0, step.q_target]), None, np.inf, self.holder_speed,
-                          min_dt=0.5)
-            step.expected = float(t[-1])
-            self.pub_traj['holder'].publish(cv.joint_trajectory_from_arrays(
-                self._names('holder'), t[1:], step.q_target[None], stamp=stamp))
-        elif step.kind == 'contact':
-            m = step.motion
-            self.pub_path.publish(cv.path_from_poses(m.times, m.T_world_tool, 'world', stamp))
-        else:
-            m = step.motion
-            q0 = self.q_now['cleaner'] if self.q_now['cleaner'] is not None else m.q[0]
-            t = retime_start(q0, m.q, m.times, vlim)
-            step.expected = float(t[-1])
-            self.pub_traj['cleaner'].publish(cv.joint_trajectory_from_arrays(
-                self._names('cleaner'), t, m.q[1:], stamp=stamp))
-
-    def _driver_listens(self, pub, topic: str) -> bool:
-        """The driver node subscribes to ``topic`` and every subscriber discovered so far is
-        matched to our publisher (a volatile command sent earlier would be lost)."""
-        infos = self.get_subscriptions_info_by_topic(self.resolve_topic_name(topic))
-        driver = self.get_parameter('driver_node').value
-        return (any(i.node_name == driver for i in infos)
-                and pub.get_subscription_count() >= len(infos))
-
-    def _send_params(self, step: Step) -> None:
-        req = SetParameters.Request()
-        req.parameters = [Parameter(k, value=v).to_parameter_msg()
-                          for k, v in driver_parameters(self._process()).items()]
-        step.sent_at = time.monotonic()
-        step.command_id = 'set_parameters'
-        future = self.param_client.call_async(req)
-        self._params_future = future
-        future.add_done_callback(lambda f, st=step: self._on_params_done(st, f))
-
-    def _on_params_done(self, step: Step, future) -> None:
-        job = self.job
-        if job is None or job.index >= len(job.steps) or job.steps[job.index] is not step:
-            return
-        try:
-            results = future.result().results
-        except Exception as exc:  # the service call itself failed
-            self._finish('aborted', f'set_parameters failed: {exc!r}')
-            return
-        bad = [r.reason for r in results if not r.successful]
-        step.result = {'command_id': step.command_id, 'command': step.command, 'kind': 'params',
-                       'outcome': 'refused' if bad else 'succeeded', 'duration': 0.0,
-                       'peak_force': 0.0, 'reason': '; '.join(bad)}
-        if bad:
-            self._finish('aborted', f'driver refused the process parameters: {"; ".join(bad)}')
-            return
-        job.index += 1
-        self._next()
-
-    def on_driver_result(self, msg: DiagnosticStatus) -> None:
-        job = self.job
-        if job is None or job.index >= len(job.steps):
-            return
-        values = cv.values_from_diagnostic(msg)
-        step = job.steps[job.index]
-        if not step.command_id or values.get('command_id') != step.command_id:
-            return
-        step.result = {'command_id': step.command_id, 'command': step.command,
-                       'kind': step.kind, 'outcome': values.get('outcome', 'unknown'),
-                       'duration': _float(values.get('duration')),
-                       'peak_force': _float(values.get('peak_force')),
-                       'reason': values.get('reason', '')}
-        if step.result['outcome'] != 'succeeded':
-            self._finish('aborted', f'{step.kind} ({step.command}) {step.result["outcome"]}: '
-                                    f'{step.result["reason"]}')
-            return
-        job.index += 1
-        self._next()
-
     def on_tick(self) -> None:
-        job = self.job
-        if job is None:
+        if self._busy is None:
+            self.arms.cancelled.clear()
             self._prefetch()
-            return
-        if job.index >= len(job.steps):
-            return
-        step = job.steps[job.index]
-        now = time.monotonic()
-        if not step.command_id:                       # not sent yet: no service / subscriber
-            waited = now - step.started
-            if waited > self.get_parameter('timeout_margin').value:
-                what = 'service' if step.kind == 'params' else 'the driver on'
-                self._finish('aborted', f'{what} {step.command} not available within '
-                                        f'{waited:.1f} s')
-            else:
-                self._send(step)
-            return
-        if now - step.sent_at > self._timeout(step):
-            self._finish('aborted', f'no driver/result for {step.kind} ({step.command} '
-                                    f'{step.command_id}) within {self._timeout(step):.1f} s')
 
     def _prefetch(self) -> None:
         """Plan one not yet planned pass of the current plan (markers of all passes)."""
@@ -536,50 +432,41 @@ class TrajectoryGenerator(Node):
                 continue
             for i in range(1, self.patches[k].max_passes + 1):
                 if (k, i) not in self.plans:
-                    self._plan(k, i)
+                    self.planner.process = self._process()
+                    self.plans[(k, i)] = self.planner.plan_pass(
+                        self.setups[k], self.patches[k].pass_patches(i), i, k, holder=None)
                     self._publish_markers()
                     return
 
-    def _finish(self, outcome: str, reason: str = '') -> None:
-        job = self.job
-        if job is None:
-            return
-        self.job = None
-        commands = [s.result or {'command_id': s.command_id, 'command': s.command,
-                                 'kind': s.kind, 'outcome': 'not sent' if not s.command_id
-                                 else 'no result', 'duration': 0.0, 'peak_force': 0.0,
-                                 'reason': ''}
-                    for s in job.steps]
-        req = {'request_id': job.request_id, 'setup_index': job.setup_index,
-               'pass': job.pass_number}
-        self._reply(req, outcome, reason, job.plan, commands, job.holder_moved,
-                    time.monotonic() - job.started)
-        text = f'request {job.request_id!r}: {outcome}{": " + reason if reason else ""}'
-        if outcome == 'succeeded':
-            self.get_logger().info(text)
-        else:
-            self.get_logger().warn(text)
-
     def _reply(self, req: dict, outcome: str, reason: str, plan: PassPlan | None = None,
                commands: list | None = None, holder_moved: bool = False,
-               duration: float = 0.0) -> None:
+               duration: float = 0.0, final: bool = False) -> None:
         doc = {'schema': RESULT_SCHEMA, 'version': SCHEMA_VERSION,
                'request_id': str(req.get('request_id', '')),
+               'action': req.get('action', 'pass'),
                'setup_index': req.get('setup_index'), 'pass': req.get('pass'),
                'outcome': outcome, 'reason': reason, 'holder_moved': holder_moved,
                'duration': round(duration, 4), 'commands': commands or [],
                'plan': _plan_summary(plan) if plan is not None else None}
-        self.pub_result.publish(String(data=json.dumps(doc)))
-        if outcome == 'refused':
-            self.get_logger().warn(f'request {doc["request_id"]!r} refused: {reason}')
-
-    def _names(self, arm: str) -> list[str]:
-        return [f'{self.prefix[arm]}{i}' for i in range(1, 8)]
+        text = json.dumps(doc)
+        if final:
+            with self._lock:
+                if doc['request_id']:
+                    self._done[doc['request_id']] = text
+                self._busy = None
+        self.pub_result.publish(String(data=text))
+        line = f'request {doc["request_id"]!r}: {outcome}{": " + reason if reason else ""}'
+        if outcome in ('refused', 'aborted', 'partial'):
+            self.get_logger().warn(line)
+        elif final:
+            self.get_logger().info(line)
 
     # ------------------------------------------------------------------ markers
     def _publish_markers(self, current: tuple[int, int] | None = None) -> None:
         arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
-        for (k, i), plan in sorted(self.plans.items()):
+        with self._lock:
+            plans = sorted(self.plans.items(), key=lambda kv: kv[0])
+        for (k, i), plan in plans:
             ns = f'setup{k}/pass{i}'
             for j, m in enumerate(plan.motions):
                 contact = m.kind == 'contact'
@@ -607,20 +494,16 @@ def _line_strip(ns: str, mid: int, points: np.ndarray, width: float,
     return m
 
 
-def _float(value: str | None) -> float:
-    try:
-        return float(value) if value is not None else 0.0
-    except ValueError:
-        return 0.0
-
-
 def _check_request(req: dict) -> str:
     """'' if the request document is valid, else the problem."""
     if req.get('schema', REQUEST_SCHEMA) != REQUEST_SCHEMA:
         return f'schema {req.get("schema")!r}: expected {REQUEST_SCHEMA!r}'
     if req.get('version', SCHEMA_VERSION) != SCHEMA_VERSION:
         return f'version {req.get("version")!r}: this node speaks version {SCHEMA_VERSION}'
-    for key, lo in (('setup_index', 0), ('pass', 1)):
+    action = req.get('action', 'pass')
+    if action not in ACTIONS:
+        return f'action {action!r}: expected one of {list(ACTIONS)}'
+    for key, lo in ACTIONS[action]:
         v = req.get(key)
         if isinstance(v, bool) or not isinstance(v, int):
             return f'{key} must be an integer, got {v!r}'

@@ -1,0 +1,267 @@
+"""The one executor of a pass plan (§VI): runs a PassPlan's motions on the arms port in order,
+each free move checked along its interpolation and planned around obstacles when its straight
+line is not clear; when a motion fails it backs the tool out along its axis, and the pass goes
+on with a fresh approach to the next contact segment. The sim job, the trajectory generator
+node and the tests all execute passes with this class.
+
+Joint arrays (7,) rad; poses (4, 4) in world, metres; times s.
+"""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cleaning_cell.core.job.ports import Arms, CommandResult, FreeMotion, FreeMotions
+from cleaning_cell.core.joint_path import retime_start, time_path
+from cleaning_cell.core.pass_planner import Motion, PassPlan, PassPlanner
+from cleaning_cell.core.transforms import invert
+
+COMMANDS = {'holder': 'holder/joint_trajectory', 'cleaner': 'cleaner/joint_trajectory',
+            'contact': 'cleaner/contact_path'}
+
+
+def stop_category(reason: str) -> str:
+    """The kind of a stopped motion, for counting: collision | joint_limit | velocity | force
+    | refused | stopped | timeout | other."""
+    r = reason.lower()
+    for key, words in (('stopped', ('stopped by', 'cancel')), ('timeout', ('no driver/result',
+                       'timed out', 'not available')), ('collision', ('collision', 'touches')),
+                       ('joint_limit', ('joint limit',)), ('velocity', ('velocity limit',)),
+                       ('force', ('force',)), ('refused', ('refused',))):
+        if any(w in r for w in words):
+            return key
+    return 'other'
+
+
+@dataclass
+class CommandRecord:
+    """One command the executor sent and its result (the report's command log)."""
+
+    kind: str                 # holder | park | approach | contact | transit | retreat | escape
+    command: str              # topic
+    outcome: str
+    reason: str = ''
+    duration: float = 0.0
+    peak_force: float = 0.0
+    method: str = ''          # free moves: straight | the planner that found it
+    planning_time: float = 0.0
+    contact_time: float = 0.0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PassOutcome:
+    """What executing one pass did: outcome 'succeeded' (every motion succeeded) | 'partial'
+    (some motion failed and was recovered from) | 'aborted' (stopped on request)."""
+
+    setup_index: int
+    pass_number: int
+    outcome: str
+    reason: str = ''
+    commands: list[CommandRecord] = field(default_factory=list)
+    contact_time: float = 0.0
+    peak_force: float = 0.0
+    duration: float = 0.0
+    free_planning_time: float = 0.0
+
+    @property
+    def stops(self) -> dict[str, int]:
+        """Stopped motions counted by :func:`stop_category`."""
+        return dict(Counter(stop_category(c.reason) for c in self.commands
+                            if c.outcome != 'succeeded'))
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d['stops'] = self.stops
+        return d
+
+
+class StraightMotions:
+    """FreeMotions without a collision model: every path is taken as clear, moves are straight
+    in joint space at the given joint speeds (rad/s, (7,) per arm)."""
+
+    def __init__(self, speeds: dict[str, NDArray[np.float64]]):
+        self.speeds = {a: np.asarray(v, float) for a, v in speeds.items()}
+
+    def path_valid(self, arm: str, q: NDArray, q_other: NDArray,
+                   tool_contact_first: float = 0.0) -> tuple[bool, int, str]:
+        return True, -1, ''
+
+    def plan(self, arm: str, q_from: NDArray, q_to: NDArray, q_other: NDArray,
+             tool_contact_first: float = 0.0) -> FreeMotion:
+        q = np.vstack([q_from, q_to])
+        return FreeMotion(True, time_path(q, None, np.inf, self.speeds[arm], min_dt=0.3), q)
+
+    def set_grasp(self, T_flange_part: NDArray) -> None:
+        pass
+
+
+class PassExecutor:
+    """Executes pass plans, setup changes and parking on an :class:`Arms` port.
+
+    Args:
+        arms: the driver port.
+        planner: the PassPlanner the plans came from (re-approaches, IK, the cleaner model).
+        motions: collision-checked free motions (default: straight, unchecked).
+        homes: {'holder': (7,), 'cleaner': (7,)} the observation / parking configurations.
+        cancelled: returns True when the caller wants the pass stopped (checked between
+            commands; the running command is stopped through ``arms.stop()`` by the caller).
+    """
+
+    def __init__(self, arms: Arms, planner: PassPlanner, motions: FreeMotions | None = None,
+                 homes: dict[str, NDArray] | None = None,
+                 holder_speed: NDArray | None = None,
+                 cancelled: Callable[[], bool] = lambda: False):
+        self.arms = arms
+        self.planner = planner
+        s = planner.settings
+        self.joint_speed = {'cleaner': s.joint_speed,
+                            'holder': (np.asarray(holder_speed, float) if holder_speed is not None
+                                       else s.joint_speed)}
+        self.motions = motions if motions is not None else StraightMotions(self.joint_speed)
+        self.homes = homes or {'cleaner': planner.cleaner.home,
+                               'holder': (planner.holder.home if planner.holder is not None
+                                          else np.zeros(7))}
+        self.cancelled = cancelled
+
+    # ------------------------------------------------------------------ building blocks
+    def _send_free(self, arm: str, kind: str, q: NDArray, times: NDArray, log: list,
+                   method: str = 'straight', planning_time: float = 0.0) -> CommandResult:
+        """Send the joint path q (K, 7) (q[0] = where the arm stands) timed ``times`` (K,)."""
+        res = self.arms.move_joints(arm, np.asarray(times[1:], float), np.asarray(q[1:], float))
+        log.append(CommandRecord(kind, COMMANDS[arm], res.outcome, res.reason, res.duration,
+                                 res.peak_force, method, planning_time))
+        return res
+
+    def free_move(self, arm: str, kind: str, q_goal: NDArray, log: list,
+                  via: NDArray | None = None, via_times: NDArray | None = None,
+                  tool_contact_first: float = 0.0) -> CommandResult:
+        """Move ``arm`` from where it stands to q_goal: along ``via`` (K, 7) (a planned path
+        whose first point is replaced by the arm's position, timed ``via_times`` (K,)) when that
+        path is clear, else along a planned collision-free motion to q_goal."""
+        other = 'holder' if arm == 'cleaner' else 'cleaner'
+        q_now = self.arms.joint_positions(arm)
+        q_other = self.arms.joint_positions(other)
+        if via is not None and len(via) >= 2:
+            Q = np.vstack([q_now, via[1:]])
+            ok, _, _ = self.motions.path_valid(arm, Q, q_other, tool_contact_first)
+            if ok:
+                t = np.concatenate([[0.0], retime_start(q_now, via, via_times,
+                                                        self.joint_speed[arm])])
+                return self._send_free(arm, kind, Q, t, log)
+        plan = self.motions.plan(arm, q_now, np.asarray(q_goal, float), q_other,
+                                 tool_contact_first)
+        if not plan.ok:
+            log.append(CommandRecord(kind, COMMANDS[arm], 'refused',
+                                     f'no collision-free motion: {plan.reason}', 0.0, 0.0,
+                                     plan.method, plan.planning_time))
+            return CommandResult('refused', f'no collision-free motion: {plan.reason}')
+        return self._send_free(arm, kind, plan.q, plan.times, log, plan.method,
+                               plan.planning_time)
+
+    def escape(self, log: list) -> CommandResult:
+        """Back the tool out along its axis by the clearance (a motion that may start in
+        contact and leaves it)."""
+        p, s = self.planner, self.planner.settings
+        q_now = self.arms.joint_positions('cleaner')
+        T = p.cleaner.fk_world(q_now)
+        T[:3, 3] -= s.clearance * T[:3, 2]
+        q_up, perr, aerr, ok = p.ik.solve(invert(p.cleaner.T_world_base) @ T, q_now,
+                                          iterations=200)
+        ok = ok or (perr < 2e-3 and aerr < np.radians(2.0))    # backing out: near is enough
+        if not ok:
+            log.append(CommandRecord('escape', COMMANDS['cleaner'], 'refused',
+                                     'no IK solution for backing out along the tool axis'))
+            return CommandResult('refused', 'no IK for the escape')
+        Q = np.vstack([q_now, q_up])
+        points = np.vstack([T[:3, 3] + s.clearance * T[:3, 2], T[:3, 3]])
+        t = time_path(Q, points, s.approach_speed, self.joint_speed['cleaner'], min_dt=0.1)
+        return self.free_move('cleaner', 'escape', q_up, log, via=Q, via_times=t,
+                              tool_contact_first=s.clearance + 0.01)
+
+    # ------------------------------------------------------------------ public
+    def park(self, log: list | None = None) -> list[CommandRecord]:
+        """Both arms to their observation configurations (the cleaner first, clear of the
+        part; then the holder)."""
+        log = [] if log is None else log
+        for arm in ('cleaner', 'holder'):
+            q_now = self.arms.joint_positions(arm)
+            if np.abs(q_now - self.homes[arm]).max() > 1e-3:
+                self.free_move(arm, 'park', self.homes[arm], log)
+        return log
+
+    def present(self, q_holder: NDArray, log: list | None = None,
+                tolerance: float = 0.01) -> list[CommandRecord]:
+        """A setup change: the cleaner waits at its home, the holder moves the part to
+        q_holder (7,) along a collision-free motion. Nothing moves when the holder is there."""
+        log = [] if log is None else log
+        if np.abs(self.arms.joint_positions('holder') - q_holder).max() <= tolerance:
+            return log
+        if np.abs(self.arms.joint_positions('cleaner') - self.homes['cleaner']).max() > 1e-3:
+            self.free_move('cleaner', 'park', self.homes['cleaner'], log)
+        self.free_move('holder', 'holder', np.asarray(q_holder, float), log)
+        return log
+
+    def run(self, plan: PassPlan, process: object) -> PassOutcome:
+        """Execute a pass plan: approach, contacts, transits, retreat. A failed motion is
+        recorded, the tool backs out, and the next contact gets a fresh approach; the pass ends
+        with the cleaner at home."""
+        t0 = time.monotonic()
+        log: list[CommandRecord] = []
+        lost = False                     # the arm is not where the plan expects it
+        contact_time = peak = 0.0
+        aborted = ''
+        for m in plan.motions:
+            if self.cancelled():
+                aborted = 'cancelled'
+                break
+            if m.kind != 'contact':
+                if lost:
+                    continue             # the next contact re-approaches from where we are
+                res = self._follow(m, log)
+                if not res.ok:
+                    lost = True
+                    if 'stopped by' in res.reason:
+                        aborted = res.reason
+                        break
+                    self.escape(log)
+                continue
+            if lost:
+                approach = self.planner._approach(self.arms.joint_positions('cleaner'), m,
+                                                  plan.T_world_part)
+                res = self._follow(approach, log, kind='approach')
+                if not res.ok:
+                    self.escape(log)
+                    continue
+            res = self.arms.contact_path(m.times, m.T_world_tool, process)
+            ct = float(res.values.get('contact_time', 0.0))
+            contact_time += ct
+            peak = max(peak, res.peak_force)
+            log.append(CommandRecord('contact', COMMANDS['contact'], res.outcome, res.reason,
+                                     res.duration, res.peak_force, contact_time=ct))
+            lost = not res.ok
+            if lost:
+                if 'stopped by' in res.reason:
+                    aborted = res.reason
+                    break
+                self.escape(log)
+        if not aborted and (lost or not plan.motions or plan.motions[-1].kind != 'retreat'):
+            self.free_move('cleaner', 'retreat', self.homes['cleaner'], log)
+        failed = [c for c in log if c.outcome != 'succeeded']
+        outcome = 'aborted' if aborted else ('partial' if failed else 'succeeded')
+        reason = aborted or '; '.join(f'{c.kind}: {c.reason}' for c in failed)
+        return PassOutcome(plan.setup_index, plan.pass_number, outcome, reason, log,
+                           contact_time, peak, time.monotonic() - t0,
+                           sum(c.planning_time for c in log))
+
+    def _follow(self, m: Motion, log: list, kind: str | None = None) -> CommandResult:
+        """A planned free motion of the cleaner (approach, transit, retreat) from where the arm
+        stands: as planned when clear, else planned around obstacles to its end."""
+        return self.free_move('cleaner', kind or m.kind, m.q[-1], log, via=m.q, via_times=m.times)

@@ -1,0 +1,351 @@
+"""The job sequencer: the one closed loop of the cell (ARCHITECTURE §1), ROS-free.
+
+observe -> plan setups -> per setup: the holder presents the part -> per pass: plan and execute
+(with recovery) -> observe -> replan what remains -> ... until the stop criterion (the stained
+area seen is at most ``stop_area_m2``, or every remaining patch is uncoverable) or the round or
+time budget is spent. It talks to a :class:`JobCell` port (an in-process adapter over the sim
+and core, or a DDS adapter over the nodes) and writes its state to a :class:`JobStore` after
+every step, so a restarted coordinator goes on where it stopped (it re-observes first).
+
+Decisions read only what the cell's sensors and planners report; ground truth, when an
+``evaluate`` callable is given, is recorded beside them for the report and read by nothing
+here.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+STATE_SCHEMA = 'cleaning_cell/job_state'
+STATE_VERSION = 1
+
+
+@dataclass
+class Seen:
+    """One observation as the sequencer needs it: stained triangles seen (ids, passes), their
+    area (m^2), C_p against the previous observation, the part pose (4x4 as nested lists)."""
+
+    n_stained: int
+    stained_area_m2: float
+    c_p: float
+    T_world_part: list
+    message: str = ''
+
+
+@dataclass
+class PlanSummary:
+    """A setup plan: passes per setup (execution order), patches per setup, uncoverable
+    patches, the plan's cost T (s), the planner's own summary line and time."""
+
+    passes: list[int]
+    patches: list[int]
+    uncoverable: int = 0
+    uncoverable_area_m2: float = 0.0
+    cost_s: float = 0.0
+    summary: str = ''
+    planning_time: float = 0.0
+
+    @property
+    def n_setups(self) -> int:
+        return len(self.passes)
+
+
+class JobError(RuntimeError):
+    """A step of the job failed in a way the job cannot go on from (the reason says which)."""
+
+
+class JobCell(Protocol):
+    """What the sequencer drives. Every method blocks until its step is done."""
+
+    def park(self) -> list[dict]:
+        """Both arms to their observation poses; the commands' records."""
+
+    def observe(self) -> Seen:
+        """Capture, localise, segment. Raises JobError when the observation is refused."""
+
+    def plan(self, executed: list[int]) -> PlanSummary:
+        """Plan setups for what the last observation saw (``executed``: setups of this job
+        already executed, most recent last, for the planner's setup cost)."""
+
+    def present(self, setup_index: int) -> list[dict]:
+        """The holder presents the part in setup ``setup_index`` of the current plan."""
+
+    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+        """Plan and execute pass ``pass_number`` of a setup; a PassOutcome.as_dict()."""
+
+
+@dataclass
+class JobSettings:
+    """Job settings (node parameters of the coordinator, options of run_job).
+
+    Attributes:
+        part: the part's name (for the record).
+        rounds: observe-plan-clean rounds before the final observation.
+        stop_area_m2: stop when the stained area seen is at most this.
+        time_budget_s: stop starting new passes after this many seconds (0 = none).
+    """
+
+    part: str = ''
+    rounds: int = 3
+    stop_area_m2: float = 0.0
+    time_budget_s: float = 0.0
+
+
+class JobStore:
+    """The job folder: ``state.json``, written atomically (temp file, fsync, rename)."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self.path = self.folder / 'state.json'
+
+    def load(self) -> dict | None:
+        """The saved state, or None when there is none. Raises JobError on a corrupt file."""
+        if not self.path.is_file():
+            return None
+        try:
+            state = json.loads(self.path.read_text())
+        except (OSError, ValueError) as exc:
+            raise JobError(f'{self.path}: not a readable job state: {exc}') from None
+        if state.get('schema') != STATE_SCHEMA or state.get('version') != STATE_VERSION:
+            raise JobError(f'{self.path}: schema {state.get("schema")!r} version '
+                           f'{state.get("version")!r}; expected {STATE_SCHEMA!r} '
+                           f'{STATE_VERSION}')
+        return state
+
+    def save(self, state: dict) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix='.state.', suffix='.json', dir=self.folder)
+        try:
+            with os.fdopen(fd, 'w') as f:
+                json.dump(state, f, indent=1, default=float)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+def new_state(settings: JobSettings) -> dict:
+    return {'schema': STATE_SCHEMA, 'version': STATE_VERSION, 'settings': asdict(settings),
+            'phase': 'observe', 'round': 0, 'finished': False, 'end_reason': '',
+            'observations': [], 'plans': [], 'passes': [], 'commands': [], 'todo': [],
+            'current_setup': None, 'executed_setups': [], 'elapsed_s': 0.0, 'restarts': 0,
+            'events': []}
+
+
+@dataclass
+class JobSequencer:
+    """Runs (or resumes) one job on a cell.
+
+    Args:
+        cell: the JobCell port.
+        settings: JobSettings.
+        store: where the state goes after every step (None: kept in memory only).
+        on_status: called with a status dict at every step (phase, round, setup, pass, ...).
+        evaluate: evaluation only: returns ground-truth figures recorded beside each
+            observation (never read by a decision).
+        log: a line of progress (default print).
+    """
+
+    cell: JobCell
+    settings: JobSettings
+    store: JobStore | None = None
+    on_status: Callable[[dict], None] | None = None
+    evaluate: Callable[[], dict] | None = None
+    log: Callable[[str], None] = print
+    state: dict = field(default_factory=dict)
+    _t0: float = 0.0
+    _elapsed0: float = 0.0
+
+    def run(self) -> dict:
+        """Run the job to its end; returns the final state (``end_reason`` says why it ended;
+        ``finished`` True when the stop criterion held)."""
+        saved = self.store.load() if self.store is not None else None
+        if saved is not None and saved.get('finished'):
+            self.state = saved
+            self.log(f'job already finished: {saved["end_reason"]}')
+            return saved
+        if saved is not None:
+            self.state = saved
+            self.state['restarts'] += 1
+            self._event(f'resumed in phase {saved["phase"]!r}, round {saved["round"]}: '
+                        f're-observing first')
+            if self.state['phase'] == 'execute':
+                self.state['resume_observe'] = True
+        else:
+            self.state = new_state(self.settings)
+        self._t0, self._elapsed0 = time.monotonic(), float(self.state['elapsed_s'])
+        self._save()
+        while not self.state['finished']:
+            phase = self.state['phase']
+            if phase == 'observe':
+                self._observe()
+            elif phase == 'plan':
+                self._plan()
+            elif phase == 'execute':
+                if self.state.pop('resume_observe', False):
+                    self._observe(resume=True)
+                    continue
+                self._execute()
+            else:
+                raise JobError(f'job state has an unknown phase {phase!r}')
+        self._status()
+        return self.state
+
+    # ------------------------------------------------------------------ steps
+    def _observe(self, resume: bool = False) -> None:
+        st = self.state
+        self._status('parking')
+        st['commands'] += [dict(c, round=st['round'], step='park') for c in self.cell.park()]
+        self._status('observing')
+        try:
+            seen = self.cell.observe()
+        except JobError as exc:
+            self._finish(f'observation refused: {exc}', ok=False)
+            return
+        rec = asdict(seen)
+        rec.update(round=st['round'], elapsed_s=self._elapsed(), resumed=resume)
+        if self.evaluate is not None:
+            rec['evaluation'] = self.evaluate()
+        st['observations'].append(rec)
+        self.log(f'observation (round {st["round"]}): {seen.n_stained} stained triangles seen, '
+                 f'{seen.stained_area_m2 * 1e4:.2f} cm^2, C_p {seen.c_p:.4f}')
+        if resume:
+            st['phase'] = 'execute'
+            self._save()
+            return
+        if seen.stained_area_m2 <= self.settings.stop_area_m2 or seen.n_stained == 0:
+            self._finish(f'clean: {seen.stained_area_m2 * 1e4:.2f} cm^2 of stain seen '
+                         f'(threshold {self.settings.stop_area_m2 * 1e4:.2f} cm^2)', ok=True)
+            return
+        if st['round'] >= self.settings.rounds:
+            self._finish(f'round budget spent ({self.settings.rounds} rounds) with '
+                         f'{seen.stained_area_m2 * 1e4:.2f} cm^2 of stain seen', ok=False)
+            return
+        if self._over_time():
+            self._finish(f'time budget spent ({self.settings.time_budget_s:g} s)', ok=False)
+            return
+        st['phase'] = 'plan'
+        self._save()
+
+    def _plan(self) -> None:
+        st = self.state
+        self._status('planning')
+        try:
+            plan = self.cell.plan(list(st['executed_setups']))
+        except JobError as exc:
+            self._finish(f'planning failed: {exc}', ok=False)
+            return
+        rec = asdict(plan)
+        rec['round'] = st['round']
+        st['plans'].append(rec)
+        self.log(f'plan (round {st["round"]}): {plan.summary} in {plan.planning_time:.1f} s')
+        if plan.n_setups == 0:
+            self._finish(f'every remaining patch is uncoverable ({plan.uncoverable} patches, '
+                         f'{plan.uncoverable_area_m2 * 1e4:.2f} cm^2)', ok=False)
+            return
+        st['todo'] = [[k, i] for k in range(plan.n_setups)
+                      for i in range(1, plan.passes[k] + 1)]
+        st['current_setup'] = None
+        st['phase'] = 'execute'
+        self._save()
+
+    def _execute(self) -> None:
+        st = self.state
+        plan = st['plans'][-1]
+        while st['todo']:
+            k, i = st['todo'][0]
+            if self._over_time():
+                self._finish(f'time budget spent ({self.settings.time_budget_s:g} s) with '
+                             f'{len(st["todo"])} passes left', ok=False)
+                return
+            if st['current_setup'] != k:
+                self._status('presenting', k, i)
+                cmds = self.cell.present(k)
+                st['commands'] += [dict(c, round=st['round'], step=f'present {k}')
+                                   for c in cmds]
+                bad = [c for c in cmds if c.get('outcome') != 'succeeded']
+                if bad:
+                    self._event(f'setup {k + 1}: the holder could not present the part: '
+                                f'{bad[-1].get("reason")}; its passes are skipped this round')
+                    st['todo'] = [t for t in st['todo'] if t[0] != k]
+                    self._save()
+                    continue
+                st['current_setup'] = k
+                st['executed_setups'].append(k)
+                self._save()
+            self._status('cleaning', k, i)
+            out = self.cell.run_pass(k, i)
+            out = dict(out, round=st['round'], elapsed_s=self._elapsed())
+            st['passes'].append(out)
+            st['todo'].pop(0)
+            self.log(f'  setup {k + 1}/{len(plan["passes"])} pass {i}: {out.get("outcome")}'
+                     f' ({out.get("contact_time", 0.0):.1f} s contact)'
+                     + (f': {out.get("reason")}' if out.get('reason') else ''))
+            self._save()
+            if out.get('outcome') == 'aborted' and 'cancel' in str(out.get('reason', '')):
+                self._finish(f'aborted: {out.get("reason")}', ok=False)
+                return
+        st['round'] += 1
+        st['phase'] = 'observe'
+        self._save()
+
+    # ------------------------------------------------------------------ helpers
+    def _elapsed(self) -> float:
+        return self._elapsed0 + time.monotonic() - self._t0
+
+    def _over_time(self) -> bool:
+        b = self.settings.time_budget_s
+        return b > 0 and self._elapsed() > b
+
+    def _finish(self, reason: str, ok: bool) -> None:
+        st = self.state
+        st['finished'], st['clean'], st['end_reason'] = True, ok, reason
+        st['phase'] = 'done'
+        self.log(f'job ends: {reason}')
+        self._save()
+
+    def _event(self, text: str) -> None:
+        self.state['events'].append({'elapsed_s': self._elapsed() if self._t0 else 0.0,
+                                     'text': text})
+        self.log(text)
+
+    def _save(self) -> None:
+        self.state['elapsed_s'] = self._elapsed() if self._t0 else self.state['elapsed_s']
+        if self.store is not None:
+            self.store.save(self.state)
+
+    def estimate_left(self) -> float:
+        """Seconds left, estimated: this job's mean wall time per pass x the passes left in
+        this round (0 before the first pass)."""
+        st = self.state
+        done = st['passes']
+        if not done:
+            return 0.0
+        per = self._elapsed() / max(len(done), 1)
+        return per * len(st['todo'])
+
+    def _status(self, phase: str | None = None, k: int | None = None, i: int | None = None
+                ) -> None:
+        if self.on_status is None:
+            return
+        st = self.state
+        plan = st['plans'][-1] if st['plans'] and st['phase'] == 'execute' else None
+        seen = st['observations'][-1] if st['observations'] else None
+        self.on_status({
+            'phase': phase or st['phase'], 'round': st['round'],
+            'rounds': self.settings.rounds,
+            'setup': f'{k + 1}/{len(plan["passes"])}' if plan and k is not None else '',
+            'pass': i if i is not None else 0,
+            'passes_left': len(st['todo']),
+            'stained_area_seen_m2': seen['stained_area_m2'] if seen else -1.0,
+            'elapsed_s': round(self._elapsed(), 2),
+            'estimate_left_s': round(self.estimate_left(), 1),
+            'end_reason': st['end_reason']})

@@ -1,0 +1,192 @@
+"""The in-process adapter of the job's ports: the sim cell, perception, the setup planner and the
+pass executor called directly in one process (fast tests, benchmarks; the main job runs the same
+sequencer over DDS, see nodes/cell_manager.py).
+
+Decisions use what a real cell has: the camera frame, the arms' joint positions, the grasp as
+observed by ICP. The sim's ground truth (part pose, paint) is read only by :meth:`evaluate`.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cleaning_cell.config import Config, load_config
+from cleaning_cell.core.job.executor import PassExecutor
+from cleaning_cell.core.job.ports import CommandResult
+from cleaning_cell.core.job.sequencer import JobError, PlanSummary, Seen
+from cleaning_cell.core.transforms import invert
+
+
+class SimArms:
+    """The Arms port over a SimCell (commands block until the sim's result)."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def joint_positions(self, arm: str) -> NDArray[np.float64]:
+        return self.sim.joint_positions(arm)
+
+    def move_joints(self, arm: str, times: NDArray, positions: NDArray) -> CommandResult:
+        r = self.sim.move_joints(arm, self.sim.joint_names(arm), times, positions)
+        return CommandResult(r.outcome, r.reason, r.duration, r.peak_force, dict(r.values))
+
+    def contact_path(self, times: NDArray, poses: NDArray, process: object) -> CommandResult:
+        r = self.sim.run_contact_path(times, poses, process)
+        return CommandResult(r.outcome, r.reason, r.duration, r.peak_force, dict(r.values))
+
+    def stop(self) -> str:
+        return 'nothing to stop (in-process commands block)'
+
+
+def make_free_motions(cell: Config, mesh, grasp: NDArray, speeds: dict):
+    """The collision-checked free-motion planner when core/motion is available (pinocchio +
+    coal + OMPL), else straight unchecked moves."""
+    from cleaning_cell.core.job.executor import StraightMotions  # noqa: PLC0415
+
+    try:
+        from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
+        from cleaning_cell.core.motion.free_motion import (  # noqa: PLC0415
+            FreeMotionPlanner,
+            FreeMotionSettings,
+        )
+    except ImportError:
+        return StraightMotions(speeds)
+    collision = CellCollision.from_config(cell, mesh.vertices, mesh.faces, grasp)
+    return FreeMotionPlanner(collision, FreeMotionSettings.from_config(cell))
+
+
+class InProcessCell:
+    """The JobCell port in one process over a SimCell.
+
+    Args:
+        mesh: the prepared part mesh; sim: the SimCell holding it; cell: cell.yaml.
+    """
+
+    def __init__(self, mesh, sim, cell: Config | None = None):
+        from cleaning_cell.core.observation import StainObserver  # noqa: PLC0415
+        from cleaning_cell.core.oscillation import process_from_config  # noqa: PLC0415
+        from cleaning_cell.core.pass_planner import (  # noqa: PLC0415
+            PassPlanner,
+            arm_velocity_limits,
+            grasp_from_config,
+            settings_from_config,
+        )
+        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.setup_planning import SetupPlanner  # noqa: PLC0415
+
+        self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
+        self.mesh, self.sim = mesh, sim
+        self.cleaner = load_robot('cleaner', self.cell_cfg)
+        self.holder = load_robot('holder', self.cell_cfg)
+        self.observer = StainObserver.from_config(mesh, load_config('perception.yaml'),
+                                                  self.cell_cfg)
+        self.planner = SetupPlanner.from_config(
+            load_config('planner.yaml').section('setup_planner.ros__parameters'), self.cell_cfg)
+        self.process = process_from_config(load_config('process.yaml'))
+        settings = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg)
+        self.grasp = grasp_from_config(self.cell_cfg)
+        self.passes_planner = PassPlanner(mesh, self.cleaner, settings, self.process,
+                                          self.holder, self.grasp)
+        holder_speed = arm_velocity_limits(self.cell_cfg, 'holder') * settings.velocity_scale
+        self.motions = make_free_motions(self.cell_cfg, mesh, self.grasp,
+                                         {'cleaner': settings.joint_speed,
+                                          'holder': holder_speed})
+        self.arms = SimArms(sim)
+        self.executor = PassExecutor(self.arms, self.passes_planner, self.motions,
+                                     holder_speed=holder_speed)
+        self.plan_result = None
+        self.stain_part = None
+        self.images: list[tuple[str, np.ndarray]] = []
+
+    # ------------------------------------------------------------------ JobCell
+    def park(self) -> list[dict]:
+        return [c.as_dict() for c in self.executor.park()]
+
+    def observe(self) -> Seen:
+        from cleaning_cell.core.setup_planning import part_from_stain  # noqa: PLC0415
+
+        frame = self.sim.capture()
+        self.images.append((f'observation {len(self.images)}', frame.rgb))
+        joints = {a: self.sim.joint_positions(a) for a in ('holder', 'cleaner')}
+        T_flange = self.holder.fk_world(joints['holder'])
+        prior = self.observer.prior_from_flange(T_flange)
+        try:
+            obs = self.observer.observe(frame.rgb, frame.points, prior=prior, joints=joints)
+        except ValueError as exc:        # LocalisationError, SegmentationError
+            raise JobError(str(exc)) from None
+        # the grasp as observed: the part pose by ICP in the holder's flange frame
+        self.grasp = invert(T_flange) @ obs.T_world_part
+        self.passes_planner.T_flange_part = self.grasp
+        self.motions.set_grasp(self.grasp)
+        self.stain_part = part_from_stain(self.mesh, obs.passes)
+        self.last_observation = obs
+        return Seen(int((obs.passes > 0).sum()), float(obs.stained_area),
+                    float(obs.performance.c_p), obs.T_world_part.tolist())
+
+    def plan(self, executed: list[int]) -> PlanSummary:
+        import time  # noqa: PLC0415
+
+        if self.stain_part is None:
+            raise JobError('no observation to plan from')
+        t0 = time.perf_counter()
+        plan = self.planner.plan(self.stain_part)
+        self.plan_result = plan
+        patches = [int((plan.assignment == k).sum()) for k in range(plan.n_setups)]
+        return PlanSummary([int(n) for n in plan.passes], patches, int(plan.uncoverable.size),
+                           float(plan.uncoverable_area), float(plan.cost), plan.summary(),
+                           time.perf_counter() - t0)
+
+    def present(self, setup_index: int) -> list[dict]:
+        plan = self.plan_result
+        q_seed = self.sim.joint_positions('holder')
+        target = self.passes_planner.holder_target(plan.poses[setup_index], q_seed)
+        if target is None or not target.success:
+            return [{'kind': 'holder', 'outcome': 'refused',
+                     'reason': f'no holder IK for setup {setup_index + 1}'}]
+        return [c.as_dict() for c in self.executor.present(target.q)]
+
+    def part_pose_now(self) -> NDArray[np.float64]:
+        """T_world_part from the holder's joint positions x the observed grasp."""
+        return self.holder.fk_world(self.sim.joint_positions('holder')) @ self.grasp
+
+    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+        from cleaning_cell.core.pass_sets import patches_for_pass  # noqa: PLC0415
+
+        plan, part = self.plan_result, self.planner.part
+        mine = plan.assignment == setup_index
+        ids = patches_for_pass(part.patch_ids[mine], part.passes[mine], pass_number)
+        pp = self.passes_planner.plan_pass(self.part_pose_now(), ids, pass_number, setup_index,
+                                           q_start=self.sim.joint_positions('cleaner'),
+                                           holder=None)
+        out = self.executor.run(pp, self.process)
+        d = out.as_dict()
+        d.update(n_targets=int(pp.target_ids.size), coverage=float(pp.coverage.coverage),
+                 segments=pp.n_segments, planning_time=pp.planning_time)
+        return d
+
+    # ------------------------------------------------------------------ evaluation only
+    def evaluate(self) -> dict:
+        """Ground truth (evaluation only, for the report): triangles still needing a pass
+        (>= half a paint layer), their area, the area with traces, the paint volume left, and
+        the error of the last ICP pose."""
+        from cleaning_cell.core.transforms import rotation_angle  # noqa: PLC0415
+
+        thick = self.sim.thickness()
+        layer = self.sim.layer_thickness
+        areas = self.mesh.face_areas
+        needs, trace = thick >= 0.5 * layer, thick > 0.05 * layer
+        if not hasattr(self, '_volume0'):
+            self._volume0 = float((thick * areas).sum())
+        out = {'faces_needing_a_pass': int(needs.sum()),
+               'area_needing_a_pass_cm2': float(areas[needs].sum() * 1e4),
+               'area_with_traces_cm2': float(areas[trace].sum() * 1e4),
+               'paint_volume_left': (float((thick * areas).sum()) / self._volume0
+                                     if self._volume0 > 0 else 0.0)}
+        obs = getattr(self, 'last_observation', None)
+        if obs is not None:
+            T_true = self.sim.part_pose()
+            out['pose_error_mm'] = float(np.linalg.norm(obs.T_world_part[:3, 3]
+                                                        - T_true[:3, 3]) * 1000)
+            out['pose_error_deg'] = float(np.degrees(rotation_angle(obs.T_world_part[:3, :3],
+                                                                    T_true[:3, :3])))
+        return out

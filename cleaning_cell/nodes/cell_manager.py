@@ -1,0 +1,376 @@
+"""cell_manager: the job's coordinator on the graph. ``cell_manager/start_job`` runs the one job
+sequencer (core/job/sequencer.py) over DDS clients of the other nodes: ``perception/observe``
+(then ``stain/patches``, ``cleaning/performance``, ``part/pose``), ``setup_planner/plan`` (then
+``plan/setups``, ``plan/assignment``, ``setup_planner/status``), ``trajectory/execute`` ->
+``trajectory/result`` (park, present a setup, run a pass), ``driver/stop``. ``cell/status``
+(latched) says at every step where the job is. The job state goes to ``job_folder/state.json``
+after every step (atomically); a restarted cell_manager with the same folder resumes the job
+(it re-observes first) when ``resume`` is true.
+
+Evaluation only: with ``record_ground_truth`` the sim's ``ground_truth/stain`` is recorded
+beside each observation for the report; the sequencer never reads it.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+import uuid
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from cleaning_cell import conversions as cv
+from cleaning_cell.config import ConfigError
+from cleaning_cell.core.job.sequencer import (
+    JobError,
+    JobSequencer,
+    JobSettings,
+    JobStore,
+    PlanSummary,
+    Seen,
+)
+from cleaning_cell.qos import COMMAND, LATCHED
+
+REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
+
+
+class Latest:
+    """The latest message of a topic and how many arrived, with a wait for the next one."""
+
+    def __init__(self, cond: threading.Condition):
+        self.cond, self.msg, self.count = cond, None, 0
+
+    def __call__(self, msg) -> None:
+        with self.cond:
+            self.msg, self.count = msg, self.count + 1
+            self.cond.notify_all()
+
+    def wait_after(self, count: int, timeout: float, what: str):
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while self.count <= count:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise JobError(f'no {what} within {timeout:g} s')
+                self.cond.wait(left)
+            return self.msg
+
+
+class DdsCell:
+    """The JobCell port over DDS, on ``node`` (calls block in the job's thread)."""
+
+    def __init__(self, node: Node, group):
+        self.node = node
+        self.cond = threading.Condition()
+        self.patches, self.perf, self.pose = (Latest(self.cond) for _ in range(3))
+        self.setups, self.assign, self.planner_status = (Latest(self.cond) for _ in range(3))
+        self.gt_stain = Latest(self.cond)
+        self.results: dict[str, dict] = {}
+        self.abort = threading.Event()
+        for topic, typ, cb in (('stain/patches', PointCloud2, self.patches),
+                               ('cleaning/performance', DiagnosticStatus, self.perf),
+                               ('part/pose', PoseStamped, self.pose),
+                               ('plan/setups', PoseArray, self.setups),
+                               ('plan/assignment', PointCloud2, self.assign),
+                               ('setup_planner/status', DiagnosticStatus, self.planner_status),
+                               ('ground_truth/stain', PointCloud2, self.gt_stain)):
+            node.create_subscription(typ, topic, cb, LATCHED, callback_group=group)
+        node.create_subscription(String, 'trajectory/result', self._on_result, COMMAND,
+                                 callback_group=group)
+        self.pub_execute = node.create_publisher(String, 'trajectory/execute', COMMAND)
+        self.observe_client = node.create_client(Trigger, 'perception/observe',
+                                                 callback_group=group)
+        self.plan_client = node.create_client(Trigger, 'setup_planner/plan',
+                                              callback_group=group)
+        self.cancel_client = node.create_client(Trigger, 'trajectory_generator/cancel',
+                                                callback_group=group)
+        self.stop_client = node.create_client(Trigger, 'driver/stop', callback_group=group)
+        self.request_timeout = 900.0
+        self.service_timeout = 60.0
+        self.job_id = uuid.uuid4().hex[:8]
+        self._n = 0
+
+    # ------------------------------------------------------------------ plumbing
+    def _on_result(self, msg: String) -> None:
+        try:
+            doc = json.loads(msg.data)
+        except ValueError:
+            return
+        rid = str(doc.get('request_id', ''))
+        with self.cond:
+            if doc.get('outcome') == 'accepted' and rid in self.results:
+                return                          # a late ack never hides the final result
+            self.results[rid] = doc
+            self.cond.notify_all()
+
+    def call(self, client, what: str, timeout: float) -> Trigger.Response:
+        if not client.wait_for_service(timeout_sec=min(timeout, 30.0)):
+            raise JobError(f'{what} is not available (is its node running?)')
+        done = threading.Event()
+        future = client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            future.cancel()
+            raise JobError(f'{what} did not answer within {timeout:g} s')
+        return future.result()
+
+    def execute(self, doc: dict, request_id: str) -> dict:
+        """Send a trajectory request until it is acknowledged, then wait for its final result
+        (re-sent when the trajectory generator restarted meanwhile)."""
+        doc = {'schema': REQUEST_SCHEMA, 'version': 1, 'request_id': request_id, **doc}
+        text = String(data=json.dumps(doc))
+        deadline = time.monotonic() + self.request_timeout
+        sent_at, acked = 0.0, False
+        while True:
+            if self.abort.is_set():
+                raise JobError('aborted')
+            now = time.monotonic()
+            n_gen = self.pub_execute.get_subscription_count()
+            if n_gen == 0:
+                acked = False                  # the generator is gone: re-send when it's back
+            elif not acked and now - sent_at > 2.0:
+                self.pub_execute.publish(text)
+                sent_at = now
+            with self.cond:
+                res = self.results.get(request_id)
+                if res is not None and res.get('outcome') == 'accepted':
+                    acked = True
+                elif res is not None:
+                    return self.results.pop(request_id)
+                if now > deadline:
+                    raise JobError(f'no result for trajectory request {request_id} within '
+                                   f'{self.request_timeout:g} s')
+                self.cond.wait(0.1)
+
+    def _rid(self, what: str) -> str:
+        self._n += 1
+        return f'{self.job_id}-{self._n}-{what}'
+
+    # ------------------------------------------------------------------ JobCell
+    def park(self) -> list[dict]:
+        return self.execute({'action': 'park'}, self._rid('park')).get('commands', [])
+
+    def observe(self) -> Seen:
+        with self.cond:
+            n = self.patches.count, self.perf.count, self.pose.count
+        res = self.call(self.observe_client, 'perception/observe', self.service_timeout)
+        if not res.success:
+            raise JobError(res.message)
+        patches = self.patches.wait_after(n[0], 10.0, 'stain/patches after observe')
+        perf = self.perf.wait_after(n[1], 10.0, 'cleaning/performance after observe')
+        pose = self.pose.wait_after(n[2], 10.0, 'part/pose after observe')
+        f = cv.fields_from_pointcloud2(patches, ['triangle_id', 'passes', 'area'])
+        stained = f['passes'] > 0
+        values = cv.values_from_diagnostic(perf)
+        area = float(np.asarray(f['area'], float)[stained].sum())
+        return Seen(int(stained.sum()), area, float(values.get('C_p', values.get('c_p', 0.0))),
+                    cv.matrix_from_pose(pose.pose).tolist(), res.message)
+
+    def plan(self, executed: list[int]) -> PlanSummary:
+        with self.cond:
+            n = self.setups.count, self.assign.count, self.planner_status.count
+        t0 = time.monotonic()
+        res = self.call(self.plan_client, 'setup_planner/plan', self.request_timeout)
+        if not res.success:
+            raise JobError(res.message)
+        self.setups.wait_after(n[0], 10.0, 'plan/setups after plan')
+        assign = self.assign.wait_after(n[1], 10.0, 'plan/assignment after plan')
+        f = cv.fields_from_pointcloud2(assign, ['triangle_id', 'setup_index', 'passes'])
+        k, passes = np.asarray(f['setup_index']), np.asarray(f['passes'])
+        n_setups = int(k.max()) + 1 if k.size and k.max() >= 0 else 0
+        status = {}
+        try:
+            status = cv.values_from_diagnostic(self.planner_status.wait_after(
+                n[2], 5.0, 'setup_planner/status after plan'))
+        except JobError:
+            pass
+        return PlanSummary([int(passes[k == j].max()) for j in range(n_setups)],
+                           [int((k == j).sum()) for j in range(n_setups)],
+                           int((k < 0).sum()), float(status.get('uncoverable_area_m2', 0.0)),
+                           float(status.get('cost_s', 0.0)), res.message,
+                           time.monotonic() - t0)
+
+    def present(self, setup_index: int) -> list[dict]:
+        res = self.execute({'action': 'present', 'setup_index': setup_index},
+                           self._rid(f'present{setup_index}'))
+        cmds = res.get('commands', [])
+        if res.get('outcome') != 'succeeded' and not cmds:
+            cmds = [{'kind': 'holder', 'outcome': res.get('outcome'),
+                     'reason': res.get('reason', '')}]
+        return cmds
+
+    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+        res = self.execute({'action': 'pass', 'setup_index': setup_index, 'pass': pass_number},
+                           self._rid(f's{setup_index}p{pass_number}'))
+        plan = res.get('plan') or {}
+        cmds = res.get('commands', [])
+        return {'setup_index': setup_index, 'pass_number': pass_number,
+                'outcome': res.get('outcome'), 'reason': res.get('reason', ''),
+                'commands': cmds, 'duration': res.get('duration', 0.0),
+                'contact_time': sum(c.get('contact_time', 0.0) for c in cmds),
+                'peak_force': max([c.get('peak_force', 0.0) for c in cmds] or [0.0]),
+                'n_targets': plan.get('target_patches', 0),
+                'coverage': plan.get('coverage', float('nan')),
+                'segments': plan.get('contact_segments', 0),
+                'planning_time': plan.get('planning_time', 0.0),
+                'free_planning_time': sum(c.get('planning_time', 0.0) for c in cmds)}
+
+    def evaluate(self) -> dict:
+        """Evaluation only: the sim's ground-truth stain (triangles with >= half a layer)."""
+        msg = self.gt_stain.msg
+        if msg is None:
+            return {}
+        f = cv.fields_from_pointcloud2(msg, ['triangle_id', 'passes'])
+        return {'ground_truth_passes': np.asarray(f['passes'], float)}
+
+
+class CellManager(Node):
+    """The coordinator: start_job / abort_job, cell/status, the job folder."""
+
+    def __init__(self) -> None:
+        super().__init__('cell_manager')
+        d = ParameterDescriptor
+        self.declare_parameter('part', '', d(description='part name (for the record)',
+                                             read_only=True))
+        self.declare_parameter('rounds', 3, d(
+            description='observe-plan-clean rounds before the final observation',
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        self.declare_parameter('stop_area_cm2', 0.0, d(
+            description='stop when perception sees at most this much stain, cm^2',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e4)]))
+        self.declare_parameter('time_budget', 0.0, d(
+            description='s: start no pass after this (0 = none)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)]))
+        self.declare_parameter('job_folder', 'report/job', d(
+            description='the job state (state.json) goes here after every step',
+            read_only=True))
+        self.declare_parameter('resume', True, d(
+            description='start_job goes on with an unfinished job found in job_folder'))
+        self.declare_parameter('auto_start', False, d(
+            description='start (or resume) the job as soon as the node is up', read_only=True))
+        self.declare_parameter('record_ground_truth', True, d(
+            description='evaluation only: record ground_truth/stain beside each observation'))
+        group = ReentrantCallbackGroup()
+        self.cell = DdsCell(self, group)
+        self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
+        self.create_service(Trigger, 'cell_manager/start_job', self.on_start,
+                            callback_group=group)
+        self.create_service(Trigger, 'cell_manager/abort_job', self.on_abort,
+                            callback_group=group)
+        self._thread: threading.Thread | None = None
+        self.sequencer: JobSequencer | None = None
+        self.store = JobStore(self.get_parameter('job_folder').value)
+        self.status({'phase': 'idle'}, 'ready: call cell_manager/start_job')
+        if self.get_parameter('auto_start').value:
+            self._start()
+
+    def status(self, values: dict, message: str = '') -> None:
+        level = 'error' if 'refused' in str(values.get('end_reason', '')) else 'ok'
+        if not message:
+            message = (f'{values.get("phase")}: round {values.get("round")}'
+                       + (f', setup {values["setup"]}' if values.get('setup') else '')
+                       + (f', pass {values["pass"]}' if values.get('pass') else '')
+                       + (f'; {values["end_reason"]}' if values.get('end_reason') else ''))
+        self.pub_status.publish(cv.diagnostic_status('cell_manager', level, message, values))
+
+    def _evaluate(self) -> dict:
+        if not self.get_parameter('record_ground_truth').value:
+            return {}
+        ev = self.cell.evaluate()
+        if 'ground_truth_passes' in ev:
+            p = ev.pop('ground_truth_passes')
+            ev['gt_faces_needing_a_pass'] = int((p >= 0.5).sum())
+            ev['gt_passes'] = p.round(3).tolist()
+        return ev
+
+    def _start(self) -> tuple[bool, str]:
+        if self._thread is not None and self._thread.is_alive():
+            return False, 'a job is running'
+        saved = None
+        try:
+            saved = self.store.load()
+        except JobError as exc:
+            return False, str(exc)
+        if saved is not None and (saved.get('finished')
+                                  or not self.get_parameter('resume').value):
+            self.store.path.unlink()
+            saved = None
+        settings = JobSettings(self.get_parameter('part').value,
+                               self.get_parameter('rounds').value,
+                               self.get_parameter('stop_area_cm2').value * 1e-4,
+                               self.get_parameter('time_budget').value)
+        self.cell.abort.clear()
+        self.sequencer = JobSequencer(self.cell, settings, self.store, on_status=self.status,
+                                      evaluate=self._evaluate,
+                                      log=lambda s: self.get_logger().info(s))
+        self._thread = threading.Thread(target=self._run, name='job', daemon=True)
+        self._thread.start()
+        return True, ('resuming the job in ' if saved else 'job started in ') + str(
+            self.store.folder)
+
+    def _run(self) -> None:
+        try:
+            state = self.sequencer.run()
+            self.status({'phase': 'done', 'round': state['round'],
+                         'end_reason': state['end_reason'], 'clean': state.get('clean', False),
+                         'elapsed_s': round(state['elapsed_s'], 2)},
+                        f'done: {state["end_reason"]}')
+        except JobError as exc:
+            self.get_logger().error(f'job stopped: {exc}')
+            self.status({'phase': 'error', 'end_reason': str(exc)}, f'job stopped: {exc}')
+        except Exception as exc:  # report, keep the node up
+            self.get_logger().error(f'job failed: {exc!r}')
+            self.status({'phase': 'error', 'end_reason': repr(exc)}, f'job failed: {exc!r}')
+
+    def on_start(self, request, response):
+        response.success, response.message = self._start()
+        return response
+
+    def on_abort(self, request, response):
+        if self._thread is None or not self._thread.is_alive():
+            response.success, response.message = False, 'no job running'
+            return response
+        self.cell.abort.set()
+        msgs = []
+        for client, what in ((self.cell.cancel_client, 'trajectory_generator/cancel'),
+                             (self.cell.stop_client, 'driver/stop')):
+            try:
+                msgs.append(f'{what}: {self.cell.call(client, what, 2.0).message}')
+            except JobError as exc:
+                msgs.append(str(exc))
+        response.success, response.message = True, 'aborting: ' + '; '.join(msgs)
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CellManager()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f'cell_manager: {exc}', file=sys.stderr)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,142 @@
+"""The job report: ``report.md``, ``summary.json`` and pictures, written from a job state (what
+the sequencer recorded: observations, plans, passes, commands) plus the evaluation-only ground
+truth recorded beside each observation. Used by the in-process job and the graph job alike."""
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+
+def removal(state: dict) -> tuple[float, float, float]:
+    """(first, last, fraction removed) of the ground-truth area needing a pass (cm^2); NaN
+    when the job recorded no evaluation."""
+    ev = [o['evaluation'] for o in state['observations'] if o.get('evaluation')]
+    if not ev:
+        return float('nan'), float('nan'), float('nan')
+    first, last = ev[0]['area_needing_a_pass_cm2'], ev[-1]['area_needing_a_pass_cm2']
+    return first, last, (1.0 - last / first) if first > 0 else 1.0
+
+
+def summarise(state: dict, part: str, wall_time: float, extra: dict | None = None) -> dict:
+    """The summary dict (summary.json): removal, stops by reason, times, cleaning rate."""
+    first, last, frac = removal(state)
+    commands = [c for p in state['passes'] for c in p.get('commands', [])]
+    commands += [c for c in state.get('commands', [])]
+    stops = Counter()
+    for c in commands:
+        if c.get('outcome') != 'succeeded':
+            from cleaning_cell.core.job.executor import stop_category  # noqa: PLC0415
+
+            stops[stop_category(str(c.get('reason', '')))] += 1
+    contact = sum(p.get('contact_time', 0.0) for p in state['passes'])
+    busy = sum(c.get('duration', 0.0) for c in commands)
+    removed_cm2 = first - last if first == first else float('nan')
+    return {
+        'part': part, 'end_reason': state.get('end_reason', ''),
+        'clean': bool(state.get('clean', False)), 'rounds': state.get('round', 0),
+        'observations': len(state['observations']), 'passes': len(state['passes']),
+        'true_stained_area_removed_fraction': frac,
+        'true_area_needing_a_pass_cm2': {'first': first, 'last': last},
+        'stops_by_reason': dict(stops), 'motions': len(commands),
+        'contact_time_s': contact, 'robot_time_s': busy,
+        'free_planning_time_s': sum(c.get('planning_time', 0.0) for c in commands),
+        'cleaning_rate_cm2_s': removed_cm2 / busy if busy > 0 else 0.0,
+        'wall_time_s': wall_time, 'restarts': state.get('restarts', 0), **(extra or {})}
+
+
+def _plots(out: Path, state: dict, images: list) -> list[str]:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    pics = []
+    if images:
+        sel = images[:1] + images[-1:] if len(images) > 1 else images
+        fig, axes = plt.subplots(1, len(sel), figsize=(5 * len(sel), 3.9))
+        for ax, (tag, rgb) in zip(np.atleast_1d(axes), sel, strict=True):
+            ax.imshow(rgb)
+            ax.set_title(tag)
+            ax.axis('off')
+        fig.tight_layout()
+        fig.savefig(out / 'camera.png', dpi=90)
+        plt.close(fig)
+        pics.append('camera.png')
+    obs = state['observations']
+    if obs:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        x = list(range(len(obs)))
+        ax.plot(x, [o['stained_area_m2'] * 1e4 for o in obs], 'o-', label='seen by perception')
+        if all(o.get('evaluation') for o in obs):
+            ax.plot(x, [o['evaluation']['area_needing_a_pass_cm2'] for o in obs], 's--',
+                    label='ground truth (sim)')
+        ax.set_xlabel('observation')
+        ax.set_ylabel('stained area, cm$^2$')
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / 'stain_area.png', dpi=90)
+        plt.close(fig)
+        pics.append('stain_area.png')
+    return pics
+
+
+def write_report(out: str | Path, state: dict, part: str, wall_time: float,
+                 images: list | None = None, lines: list[str] | None = None,
+                 extra: dict | None = None) -> dict:
+    """Write report.md, summary.json (and camera.png, stain_area.png) into ``out``; returns
+    the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise(state, part, wall_time, extra)
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2, default=float))
+    pics = _plots(out, state, images or [])
+    first, last, frac = removal(state)
+    s = summary
+    md = [f'# Cleaning job report: {part}', '',
+          f'**{state.get("end_reason", "")}**', '',
+          f'Ground truth (evaluation only): stained area needing a pass {first:.1f} -> '
+          f'{last:.1f} cm², **{frac:.1%} removed**. {s["passes"]} passes, {s["motions"]} '
+          f'motions, stopped motions by reason: {s["stops_by_reason"] or "none"}. Robot time '
+          f'{s["robot_time_s"]:.1f} s (contact {s["contact_time_s"]:.1f} s), free-move planning '
+          f'{s["free_planning_time_s"]:.2f} s, cleaning rate {s["cleaning_rate_cm2_s"]:.3f} '
+          f'cm²/s (the paper\'s cell: 0.167), wall {wall_time:.0f} s'
+          + (f', {s["restarts"]} restart(s) of the coordinator' if s['restarts'] else '') + '.',
+          '', '"Truth" counts triangles with at least half a paint layer left (what one more '
+          'pass is for); "seen" is what perception estimated from the camera alone.', '',
+          '## Observations', '',
+          '| # | round | stained seen | area seen cm² | area truth cm² | paint left | C_p | '
+          'pose error mm / deg |', '|' + '---|' * 8]
+    for j, o in enumerate(state['observations']):
+        ev = o.get('evaluation') or {}
+        md.append(f'| {j} | {o["round"]} | {o["n_stained"]} | {o["stained_area_m2"] * 1e4:.2f}'
+                  f' | {ev.get("area_needing_a_pass_cm2", float("nan")):.2f} | '
+                  f'{ev.get("paint_volume_left", float("nan")):.1%} | {o["c_p"]:.4f} | '
+                  f'{ev.get("pose_error_mm", float("nan")):.2f} / '
+                  f'{ev.get("pose_error_deg", float("nan")):.2f} |')
+    md += ['', '## Plans', '', '| round | setups | passes per setup | patches per setup | '
+           'uncoverable | T s | planner | planning s |', '|' + '---|' * 8]
+    for p in state['plans']:
+        md.append(f'| {p["round"]} | {len(p["passes"])} | {p["passes"]} | {p["patches"]} | '
+                  f'{p["uncoverable"]} | {p["cost_s"]:.1f} | {p["summary"]} | '
+                  f'{p["planning_time"]:.1f} |')
+    md += ['', '## Passes', '', '| round | setup | pass | patches | coverage (planned) | '
+           'segments | outcome | contact s | peak N | free moves planned | reason |',
+           '|' + '---|' * 11]
+    for p in state['passes']:
+        planned = sum(1 for c in p.get('commands', []) if c.get('method') not in ('', 'straight'))
+        md.append(f'| {p["round"]} | {p["setup_index"] + 1} | {p["pass_number"]} | '
+                  f'{p.get("n_targets", "")} | {p.get("coverage", float("nan")):.3f} | '
+                  f'{p.get("segments", "")} | {p["outcome"]} | {p.get("contact_time", 0):.1f} | '
+                  f'{p.get("peak_force", 0):.1f} | {planned} | {p.get("reason", "")} |')
+    if state.get('events'):
+        md += ['', '## Events', ''] + [f'- {e["elapsed_s"]:.1f} s: {e["text"]}'
+                                       for e in state['events']]
+    md += [''] + [f'![{p}]({p})' for p in pics]
+    if lines:
+        md += ['', '## Log', '', '```'] + lines + ['```']
+    (out / 'report.md').write_text('\n'.join(md) + '\n')
+    return summary
