@@ -143,6 +143,16 @@ def test_goal_in_collision(planner, cc, mesh):
     assert r.ok and np.isclose(r.q[0, 5], cc.upper['cleaner'][5]), r.reason
 
 
+def test_time_limit(cc):
+    import dataclasses
+
+    s = dataclasses.replace(FreeMotionSettings.from_config(CELL), time_limit=0.05)
+    r = FreeMotionPlanner(cc, s).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
+    if not r.ok:  # RRTConnect may be that quick; if not, it says why, in time
+        assert 'no path' in r.reason and r.method == 'rrtconnect', r.reason
+    assert r.planning_time < 0.05 + 0.1
+
+
 def test_escape_from_contact(planner, cc, mesh):
     start = tool_on_part(cc, mesh, 0.002)
     r = planner.plan('cleaner', start, Q_CLEANER, Q_HOLDER)
