@@ -189,3 +189,26 @@ def test_holder_setup_change(planner, cc):
     assert ok, why
     vel, acc = planner.settings.limits('holder')
     assert max(check_limits(r.times, r.q, vel, acc)) <= 1.0
+
+
+def test_executes_in_the_sim_cell(planner, mesh):
+    """The SimCell runs the planned trajectories (its velocity and collision checks), and
+    refuses the straight line through the dish."""
+    from cleaning_cell.sim.cell import SimCell
+
+    sim = SimCell.from_passes(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces)))
+    try:
+        names = sim.world.arms['cleaner'].joint_names
+        q_holder = sim.world.joint_positions('holder')
+        for goal in (Q_BEHIND, Q_CLEANER):
+            r = planner.plan('cleaner', sim.world.joint_positions('cleaner'), goal, q_holder)
+            assert r.ok and r.method == 'rrtconnect', r.reason
+            res = sim.move_joints('cleaner', names, r.times[1:], r.q[1:])
+            assert res.outcome == 'succeeded', res.reason
+            assert np.allclose(sim.world.joint_positions('cleaner'), goal, atol=1e-3)
+        t, q = time_parameterise(np.array([Q_CLEANER, Q_BEHIND]),
+                                 *planner.settings.limits('cleaner'), 0.04)
+        res = sim.move_joints('cleaner', names, t[1:], q[1:])
+        assert res.outcome == 'aborted' and 'part' in res.reason
+    finally:
+        sim.close()
