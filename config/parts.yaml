@@ -1,4 +1,5 @@
-# Parts: the synthetic test surfaces of the paper (§IX-A) and the demo bowl (§IX-B).
+# Parts: the synthetic test surfaces of the paper (§IX-A), the demo bowl (§IX-B) and more
+# cell-sized parts.
 # Units: metres, m^2, degrees where a name ends in _deg. Each part is built by
 # cleaning_cell.core.surfaces.make_surface(generator, **params), subdivided until every face is at
 # most max_face_area (the tool tip area bound a_m of §III), and stained by
@@ -32,8 +33,31 @@ parts:
     max_face_area: 1.5e-4
     stain: {n_faces: 4400, n_blobs: 3, max_passes: 3, seed: 14}
 
-  demo_bowl:                         # ~15.7k faces, 1472.8 cm^2, faces < 10 mm^2; no symmetry
-    generator: demo_bowl
+  demo_bowl:                         # the demo bowl with a 4 mm wall, 33.2k faces; 3 setups
+    # A closed shell: the inside is exactly demo_bowl_single's mesh (faces 0..15727, same
+    # indices), then the outside and the rim band (cleaning_cell.core.surfaces.demo_bowl_shell).
+    # Why a shell: on the one-sheet bowl every inner triangle is reached from a single setup
+    # (hundreds of setups of the planner.yaml space reach all of them), so no stain on it needs
+    # more than one. The stain is a splatter of 300 spots (about 3 triangles each, 1..3
+    # passes) spread over the whole shell, inside and out (the generator keeps spot centres
+    # apart); spots under the outer rim all around the bowl cannot be cleaned from fewer than
+    # three part poses (the cleaner reaches about half the outer wall per pose). The planner
+    # with planner.yaml defaults plans 3 setups, 0 unreachable, for each of seeds 0..3 here;
+    # larger spots (n_blobs 3..200) need only 1 or 2. test/test_demo_parts.py checks it.
+    generator: demo_bowl_shell
+    params:
+      thickness: 0.004               # m, the wall
+      semi_axes: [0.2021, 0.1555]    # the rest as demo_bowl_single
+      depth: 0.1394
+      skew: 0.15
+      tilt_deg: 5.0
+      tilt_azimuth_deg: 30.0
+      mean_face_area: 9.45e-6
+    max_face_area: 1.0e-5            # 10 mm^2
+    stain: {n_faces: 1000, n_blobs: 300, max_passes: 3, seed: 3}
+
+  demo_bowl_single:                  # ~15.7k faces, 1472.8 cm^2, faces < 10 mm^2; no symmetry
+    generator: demo_bowl             # one sheet; its stain needs ONE setup
     params:
       semi_axes: [0.2021, 0.1555]    # X = x / a, Y = y / b
       depth: 0.1394                  # z = depth (X^2 + Y^2) (1 + skew X)
@@ -43,3 +67,15 @@ parts:
       mean_face_area: 9.45e-6
     max_face_area: 1.0e-5            # 10 mm^2
     stain: {n_faces: 1000, n_blobs: 3, max_passes: 3, seed: 1}
+
+  saddle_panel:                      # 360 x 270 mm shallow saddle, ~12.4k faces, cleaned on top
+    generator: saddle_panel
+    params: {size: [0.36, 0.27], rise: 0.03, sag: 0.025, skew: 0.2}
+    max_face_area: 1.0e-5
+    stain: {n_faces: 600, n_blobs: 2, max_passes: 3, seed: 21}
+
+  elliptic_dome:                     # 360 x 280 x 90 mm dome cover, ~10.9k faces, cleaned outside
+    generator: elliptic_dome
+    params: {semi_axes: [0.18, 0.14], height: 0.09, skew: 0.15}
+    max_face_area: 1.0e-5
+    stain: {n_faces: 800, n_blobs: 3, max_passes: 3, seed: 22}

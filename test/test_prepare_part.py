@@ -42,12 +42,12 @@ def small_grid(n: int = 6, size: float = 0.3) -> PartMesh:
 
 def test_demo_part_subprocess_writes_files(tmp_path):
     out = tmp_path / 'parts'
-    res = run_tool('--part', 'demo_bowl', '--out', str(out), cwd=tmp_path)
+    res = run_tool('--part', 'demo_bowl_single', '--out', str(out), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stderr == ''
     lines = res.stdout.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith('demo_bowl: ')
-    folder = out / 'demo_bowl'
+    assert len(lines) == 1 and lines[0].startswith('demo_bowl_single: ')
+    folder = out / 'demo_bowl_single'
     assert sorted(p.name for p in folder.iterdir()) == ['mesh.ply', 'part.json', 'stain.npy']
     mesh, stain = load_prepared(folder)
     # the same mesh and stain as built in memory, in the same vertex and face order
@@ -55,9 +55,9 @@ def test_demo_part_subprocess_writes_files(tmp_path):
     assert_array_equal(mesh.vertices, ref.vertices)
     assert_array_equal(mesh.faces, ref.faces)
     assert stain.dtype == np.int8 and stain.shape == (mesh.n_faces,)
-    assert_array_equal(stain, build_part('demo_bowl').stain)
+    assert_array_equal(stain, build_part('demo_bowl_single').stain)
     info = json.loads((folder / 'part.json').read_text())
-    assert info['name'] == 'demo_bowl' == mesh.name
+    assert info['name'] == 'demo_bowl_single' == mesh.name
     assert info['n_faces'] == mesh.n_faces and info['n_vertices'] == mesh.n_vertices
     assert info['total_area'] == pytest.approx(mesh.total_area)
     assert info['face_area']['max'] == pytest.approx(mesh.face_areas.max())
@@ -111,8 +111,8 @@ def test_defaults_for_a_mesh_file(tmp_path):
 
 @pytest.mark.parametrize('args,expected', [
     (['--mesh', 'missing.stl'], 'missing.stl: mesh file not found'),
-    (['--part', 'teapot'], "no part 'teapot' (parts: concave_bowl, demo_bowl, hyperboloid, "
-                           'schwefel, sine)'),
+    (['--part', 'teapot'], "no part 'teapot' (parts: concave_bowl, demo_bowl, demo_bowl_single, "
+                           'elliptic_dome, hyperboloid, saddle_panel, schwefel, sine)'),
     (['--part', 'schwefel', '--max-face-area', '-1'],
      'max_face_area must be a positive number, got -1.0'),
     (['--part', 'schwefel', '--max-face-area', 'nan'],
@@ -174,7 +174,8 @@ def test_load_prepared_errors(tmp_path):
 
 
 def test_build_part_overrides_and_names():
-    assert part_names() == ['concave_bowl', 'demo_bowl', 'hyperboloid', 'schwefel', 'sine']
+    assert part_names() == ['concave_bowl', 'demo_bowl', 'demo_bowl_single', 'elliptic_dome',
+                            'hyperboloid', 'saddle_panel', 'schwefel', 'sine']
     assert demo_part_name() == 'demo_bowl'
     p = build_part('schwefel', stain_faces=4000, seed=9, max_face_area=6e-4)
     assert p.mesh.face_areas.max() <= 6e-4

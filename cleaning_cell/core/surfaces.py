@@ -368,3 +368,162 @@ def _zip_rings(inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
     a0, a1 = ia[p % na], ia[(p + 1) % na]
     b0, b1 = ib[q % nb], ib[(q + 1) % nb]
     return np.where(is_a[:, None], np.stack([a0, b0, a1], 1), np.stack([a0, b0, b1], 1))
+
+
+# --------------------------------------------------------------------------- closed shells
+
+def demo_bowl_shell(thickness: float = 0.004, semi_axes: tuple[float, float] = (0.2021, 0.1555),
+                    depth: float = 0.1394, skew: float = 0.15, tilt_deg: float = 5.0,
+                    tilt_azimuth_deg: float = 30.0, mean_face_area: float = 9.45e-6,
+                    max_face_area: float = DEMO_MAX_FACE_AREA,
+                    name: str = 'demo_bowl_shell') -> PartMesh:
+    """The demo bowl with a wall ``thickness`` (m): a closed shell, cleanable inside and out.
+
+    Faces, in order: the inside, exactly :func:`demo_bowl` with the same parameters (same
+    vertices and faces, indices 0 .. F_in - 1, normals into the bowl); the outside, the inside's
+    vertices moved ``thickness`` along minus their vertex normals, winding reversed (normals
+    out of the material); the rim band joining the two rim loops (normals out of the wall).
+    The outer sheet and the band are then subdivided (midpoint splits, no projection) until
+    every face is at most ``max_face_area``; the inside faces are never split (their longest
+    sides are not shared with a face that is split), so they keep their indices. Part frame as
+    for the demo bowl: origin at the inside bottom, the outside bottom at z = -thickness.
+    Closed (every edge in two faces) and consistently oriented.
+    """
+    _check_positive(name, thickness=thickness, max_face_area=max_face_area)
+    if thickness > 0.03:
+        raise ValueError(f'{name}: thickness must be at most 0.03 m, got {thickness!r}')
+    inner = demo_bowl(semi_axes=semi_axes, depth=depth, skew=skew, tilt_deg=tilt_deg,
+                      tilt_azimuth_deg=tilt_azimuth_deg, mean_face_area=mean_face_area,
+                      max_face_area=max_face_area, name=name)
+    v, f = inner.vertices, inner.faces
+    n = len(v)
+    loop = _boundary_loop(f)                 # rim vertices in the winding of the inside faces
+    a, b = loop, np.roll(loop, -1)
+    band = np.concatenate([np.stack([b, a, a + n], 1), np.stack([b, a + n, b + n], 1)])
+    shell = PartMesh(np.concatenate([v, v - thickness * inner.vertex_normals]),
+                     np.concatenate([f, f[:, ::-1] + n, band]), name)
+    out = subdivide_to_area(shell, max_face_area)
+    if not np.array_equal(out.faces[: len(f)], f):     # guard of the index promise above
+        raise ValueError(f'{name}: subdivision split inside faces; use a smaller thickness')
+    return out
+
+
+def _boundary_loop(faces: np.ndarray) -> np.ndarray:
+    """Vertex ids of the single boundary loop of a disk mesh, following the face winding."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    _, inv, count = np.unique(np.sort(e, axis=1), axis=0, return_inverse=True,
+                              return_counts=True)
+    directed = e[count[inv.reshape(-1)] == 1]
+    nxt = dict(zip(directed[:, 0].tolist(), directed[:, 1].tolist(), strict=True))
+    loop = [int(directed[0, 0])]
+    while nxt[loop[-1]] != loop[0]:
+        loop.append(nxt[loop[-1]])
+        if len(loop) > len(directed):
+            raise ValueError('the mesh boundary is not a single loop')
+    if len(loop) != len(directed):
+        raise ValueError('the mesh boundary is not a single loop')
+    return np.array(loop, dtype=np.int64)
+
+
+SURFACES['demo_bowl_shell'] = demo_bowl_shell
+
+
+# --------------------------------------------------------------------------- more cell parts
+
+def saddle_panel(size: tuple[float, float] = (0.36, 0.27), rise: float = 0.03,
+                 sag: float = 0.025, skew: float = 0.2,
+                 max_face_area: float = DEMO_MAX_FACE_AREA,
+                 name: str = 'saddle_panel') -> PartMesh:
+    """A shallow saddle-shaped panel that fits between the arms, cleaned on its upper side.
+
+    z = rise X^2 (1 + skew X) - sag Y^2, X = 2 x / Lx, Y = 2 y / Ly in [-1, 1], (Lx, Ly) =
+    ``size``: the ends at x = +-Lx/2 curl up (the +x end higher, by ``skew``: no rigid symmetry,
+    so ICP recovers the full pose), the sides at y = +-Ly/2 curl down. Part frame origin at the
+    saddle point (panel centre, where the holding arm grips it from below), z up; normals +z.
+    Meshed on a uniform grid (each cell cut along its shorter diagonal, faces of about 0.92 x
+    ``max_face_area``), then subdivided onto the surface until every face is at most
+    ``max_face_area``.
+    """
+    lx, ly = (float(v) for v in size)
+    _check_positive(name, size_x=lx, size_y=ly, rise=rise, sag=sag,
+                    max_face_area=max_face_area)
+    if not 0.0 <= skew <= 0.5:
+        raise ValueError(f'{name}: skew must be in [0, 0.5], got {skew!r}')
+
+    def z(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        X, Y = 2.0 * x / lx, 2.0 * y / ly
+        return rise * X * X * (1.0 + skew * X) - sag * Y * Y
+
+    return _grid_height_field(z, lx, ly, max_face_area, name)
+
+
+def elliptic_dome(semi_axes: tuple[float, float] = (0.18, 0.14), height: float = 0.09,
+                  skew: float = 0.15, mean_face_area: float = 9.45e-6,
+                  max_face_area: float = DEMO_MAX_FACE_AREA,
+                  name: str = 'elliptic_dome') -> PartMesh:
+    """A skewed elliptic dome (a cover, cleaned outside) that fits between the arms.
+
+    z = height (1 - X^2 - Y^2) (1 + skew X), X = x / a, Y = y / b, (a, b) = ``semi_axes``, over
+    the elliptic base X^2 + Y^2 <= 1 (the base rim lies in z = 0); ``skew`` makes the +x side
+    taller and steeper (no rigid symmetry). Part frame origin at the centre of the base (the
+    holding arm grips the dome from below), z up; normals point out of the dome (up at the top).
+    Meshed as rings of near-equal-area triangles (``mean_face_area``), then subdivided onto the
+    surface until every face is at most ``max_face_area``.
+    """
+    a, b = (float(v) for v in semi_axes)
+    _check_positive(name, semi_axis_a=a, semi_axis_b=b, height=height,
+                    mean_face_area=mean_face_area, max_face_area=max_face_area)
+    if not 0.0 <= skew <= 0.3:
+        raise ValueError(f'{name}: skew must be in [0, 0.3], got {skew!r}')
+
+    def zf(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        return height * (1.0 - X * X - Y * Y) * (1.0 + skew * X)
+
+    def param(u: np.ndarray, th: np.ndarray) -> np.ndarray:
+        X, Y = u * np.cos(th), u * np.sin(th)
+        return _stack(a * X, b * Y, zf(X, Y))
+
+    def project(p: np.ndarray) -> np.ndarray:
+        return _with_z(p, zf(p[:, 0] / a, p[:, 1] / b))
+
+    mesh = _ring_mesh(param, mean_face_area, apex=True, name=name)
+    return subdivide_to_area(mesh, max_face_area, project=project)
+
+
+def _grid_height_field(z: Callable[[np.ndarray, np.ndarray], np.ndarray], size_x: float,
+                       size_y: float, max_face_area: float, name: str) -> PartMesh:
+    """Uniform-grid mesh of a height field z(x, y) on [-sx/2, sx/2] x [-sy/2, sy/2], normals +z.
+
+    The grid step h makes a cell's two triangles about FILL * max_face_area each where the
+    surface is steepest (area element sqrt(1 + zx^2 + zy^2) sampled on a fine grid); then faces
+    are subdivided onto the surface to ``max_face_area``.
+    """
+    fx = np.linspace(-0.5 * size_x, 0.5 * size_x, 401)
+    fy = np.linspace(-0.5 * size_y, 0.5 * size_y, 401)
+    FX, FY = np.meshgrid(fx, fy)
+    zz = z(FX, FY)
+    zy_, zx_ = np.gradient(zz, fy, fx)
+    stretch = float(np.sqrt(1.0 + zx_ ** 2 + zy_ ** 2).max())
+    step = math.sqrt(2.0 * FILL * max_face_area / stretch)
+    xs = np.linspace(-0.5 * size_x, 0.5 * size_x, max(2, math.ceil(size_x / step)) + 1)
+    ys = np.linspace(-0.5 * size_y, 0.5 * size_y, max(2, math.ceil(size_y / step)) + 1)
+    X, Y = np.meshgrid(xs, ys)
+    vertices = np.stack([X.ravel(), Y.ravel(), z(X, Y).ravel()], axis=1)
+    idx = np.arange(X.size).reshape(X.shape)
+    v00, v10 = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    v11, v01 = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    d_main = np.linalg.norm(vertices[v00] - vertices[v11], axis=1)
+    d_anti = np.linalg.norm(vertices[v10] - vertices[v01], axis=1)
+    main = (d_main <= d_anti)[:, None]
+    t1 = np.where(main, np.stack([v00, v10, v11], 1), np.stack([v00, v10, v01], 1))
+    t2 = np.where(main, np.stack([v00, v11, v01], 1), np.stack([v10, v11, v01], 1))
+    faces = np.stack([t1, t2], axis=1).reshape(-1, 3)
+
+    def project(p: np.ndarray) -> np.ndarray:
+        return _with_z(p, z(p[:, 0], p[:, 1]))
+
+    return subdivide_to_area(PartMesh(vertices, faces, name), max_face_area, project=project)
+
+
+SURFACES['saddle_panel'] = saddle_panel
+SURFACES['elliptic_dome'] = elliptic_dome
