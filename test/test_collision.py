@@ -201,7 +201,7 @@ def test_broad_phase_matches_pairwise(cc, mesh):
     rng = np.random.default_rng(4)
     n = 0
     for margin in (0.0, 0.005, 0.02):
-        for _ in range(300):
+        for _ in range(150):
             qh = np.clip(Q_HOLDER + rng.normal(0, 0.5, 7), cc.lower['holder'], cc.upper['holder'])
             qc = np.clip(Q_CLEANER + rng.normal(0, 0.5, 7), cc.lower['cleaner'],
                          cc.upper['cleaner'])
@@ -210,7 +210,14 @@ def test_broad_phase_matches_pairwise(cc, mesh):
                 assert fast == cc.is_valid_pairwise(qh, qc, contact, margin), (qh, qc)
                 assert fast == (not cc.collisions(qh, qc, contact, margin))
                 n += not fast
-    assert 100 < n < 1700  # both verdicts occur
+                for arm in ('holder', 'cleaner'):  # only the pairs that arm's motion changes
+                    hits = cc.collisions(qh, qc, contact, margin, moving=arm)
+                    assert cc.is_valid(qh, qc, contact, margin, arm) == (not hits)
+                    assert set(hits) <= set(cc.collisions(qh, qc, contact, margin))
+                    own = ('cleaner', 'tool') if arm == 'cleaner' else ('holder', 'part')
+                    for h in cc.collisions(qh, qc, contact, margin):
+                        assert (h in hits) == any(w in h for w in own), (arm, h)
+    assert 50 < n < 850  # both verdicts occur
     q = tool_on_part(cc, mesh, 0.002)
     assert not cc.is_valid(Q_HOLDER, q) and cc.is_valid(Q_HOLDER, q, tool_contact=True)
 

@@ -131,6 +131,8 @@ def test_goal_in_collision(planner, cc, mesh):
     goal = tool_on_part(cc, mesh, 0.01)
     r = planner.plan('cleaner', Q_CLEANER, goal, Q_HOLDER)
     assert not r.ok and 'goal in collision' in r.reason and 'part' in r.reason
+    r = planner.plan('cleaner', Q_CLEANER, tool_on_part(cc, mesh, -0.002), Q_HOLDER)
+    assert not r.ok and 'closer than the collision margin (5 mm)' in r.reason
     assert r.planning_time < planner.settings.time_limit
     assert r.q.shape == (0, 7)
     out = Q_CLEANER.copy()

@@ -172,10 +172,17 @@ class CellCollision:
             if ((self.names[i] in cleaner_side) != (self.names[j] in cleaner_side)
                     and 'tool tip' not in key):
                 self._distance_pairs.append(k)
+        # pairs a motion of one arm cannot change (neither object on that arm)
+        side = {n: ('cleaner' if n.startswith(('cleaner', 'tool')) else
+                    'holder' if n.startswith(('holder', 'part')) else 'world')
+                for n in self.names}
+        self._static_idx = {arm: [k for k, (i, j) in enumerate(self._pairs)
+                                  if arm not in (side[self.names[i]], side[self.names[j]])]
+                            for arm in ARMS}
         self._distance_ij = np.array([self._pairs[k] for k in self._distance_pairs]).T
         self.geom_data = pin.GeometryData(geom)  # placements and distances
         self._datas: dict[tuple[float, bool], pin.GeometryData] = {}
-        self._managers: dict[tuple[float, bool], object] = {}
+        self._managers: dict[tuple[float, bool, str | None], object] = {}
         self._sphere_centre, radius = [], []
         for obj in geom.geometryObjects:
             obj.geometry.computeLocalAABB()
@@ -212,10 +219,14 @@ class CellCollision:
             raise ValueError(f'margin must be in [0, 0.2] m, got {value}')
         return float(value)
 
-    def _data(self, margin: float | None, tool_contact: bool) -> pin.GeometryData:
-        """The GeometryData set up for a margin and a contact mode (one per pair, cached)."""
+    def _data(self, margin: float | None, tool_contact: bool, moving: str | None = None
+              ) -> pin.GeometryData:
+        """The GeometryData set up for a margin, a contact mode and the pairs that can change
+        when ``moving`` moves alone (None: all pairs), cached with its broad-phase manager."""
         m = self._margin if margin is None else self._check_margin(margin)
-        key = (m, bool(tool_contact))
+        if moving is not None and moving not in ARMS:
+            raise ValueError(f'moving must be None or one of {ARMS}, got {moving!r}')
+        key = (m, bool(tool_contact), moving)
         gd = self._datas.get(key)
         if gd is None:
             gd = pin.GeometryData(self.geom)
@@ -230,6 +241,9 @@ class CellCollision:
             if tool_contact:
                 for k in self._no_margin_idx:
                     gd.collisionRequests[k].security_margin = 0.0
+            if moving is not None:
+                for k in self._static_idx[moving]:
+                    gd.deactivateCollisionPair(k)
             self._datas[key] = gd
             # broad phase (AABB tree) over the same pairs, activations and margins: the fast
             # path of is_valid (checked against the pairwise loop in test_collision.py)
@@ -260,29 +274,32 @@ class CellCollision:
         return q
 
     def is_valid(self, q_holder: ArrayLike, q_cleaner: ArrayLike, tool_contact: bool = False,
-                 margin: float | None = None) -> bool:
+                 margin: float | None = None, moving: str | None = None) -> bool:
         """True if nothing collides (stops at the first hit). q_*: (7,) rad; ``tool_contact``:
-        the tool tip may touch the part; ``margin`` (m): default :attr:`margin`."""
-        m = self._margin if margin is None else margin
-        manager = self._managers.get((m, bool(tool_contact)))
+        the tool tip may touch the part; ``margin`` (m): default :attr:`margin`; ``moving``:
+        'holder' | 'cleaner' checks only the pairs that involve that arm (with its tool or
+        part), for a motion of that arm alone whose other pairs were checked once."""
+        key = (self._margin if margin is None else margin, bool(tool_contact), moving)
+        manager = self._managers.get(key)
         if manager is None:
-            self._data(m, tool_contact)
-            manager = self._managers[(m, bool(tool_contact))]
+            self._data(*key)
+            manager = self._managers[key]
         return not pin.computeCollisions(self.model, self.data, manager,
                                          self._config(q_holder, q_cleaner), True)
 
     def is_valid_pairwise(self, q_holder: ArrayLike, q_cleaner: ArrayLike,
-                          tool_contact: bool = False, margin: float | None = None) -> bool:
+                          tool_contact: bool = False, margin: float | None = None,
+                          moving: str | None = None) -> bool:
         """:meth:`is_valid` without the broad phase: every pair through coal (a reference)."""
         return not pin.computeCollisions(self.model, self.data, self.geom,
-                                         self._data(margin, tool_contact),
+                                         self._data(margin, tool_contact, moving),
                                          self._config(q_holder, q_cleaner), True)
 
     def collisions(self, q_holder: ArrayLike, q_cleaner: ArrayLike, tool_contact: bool = False,
-                   margin: float | None = None) -> list[str]:
+                   margin: float | None = None, moving: str | None = None) -> list[str]:
         """Names of the colliding pairs ('cleaner link_5 / part', 'tool shank / part', ...);
         empty: clear. Arguments as :meth:`is_valid`."""
-        gd = self._data(margin, tool_contact)
+        gd = self._data(margin, tool_contact, moving)
         pin.computeCollisions(self.model, self.data, self.geom, gd,
                               self._config(q_holder, q_cleaner), False)
         out = []
@@ -396,7 +413,8 @@ class CellCollision:
             tool_contact_first: m; while the moving arm's tracked points have travelled at most
                 this far from Q[0], the tool face may touch the part (an escape out of contact)
                 and no margin applies.
-            margin: m, security margin elsewhere (default :attr:`margin`).
+            margin: m, security margin elsewhere (default :attr:`margin`) of the pairs that
+                involve the moving arm; the others are checked once, at the start, without.
 
         Returns:
             (ok, index, reason): index of the waypoint the first bad sample starts from
@@ -411,12 +429,19 @@ class CellCollision:
                 return False, k, f'waypoint {k}: {arm} joint {j + 1} at {q[j]:.3f} rad outside ' \
                                  f'[{lo[j]:.3f}, {hi[j]:.3f}]'
         samples, seg, travel = self.sample_path(arm, Q, max_step)
+        # the pairs the motion cannot change, once, without margin
+        pair = (q_other, Q[0]) if arm == 'cleaner' else (Q[0], q_other)
+        contact = tool_contact_first > 0
+        if not self.is_valid(*pair, tool_contact=contact, margin=0.0):
+            return False, 0, (f'{arm} path at its start: '
+                              + ', '.join(self.collisions(*pair, tool_contact=contact,
+                                                          margin=0.0)))
         for q, i, s in zip(samples, seg, travel, strict=True):
             contact = s < tool_contact_first
             pair = (q_other, q) if arm == 'cleaner' else (q, q_other)
             m = 0.0 if contact else margin
-            if not self.is_valid(*pair, tool_contact=contact, margin=m):
-                hits = self.collisions(*pair, tool_contact=contact, margin=m)
+            if not self.is_valid(*pair, tool_contact=contact, margin=m, moving=arm):
+                hits = self.collisions(*pair, tool_contact=contact, margin=m, moving=arm)
                 return False, int(i), (f'{arm} path after waypoint {i} ({s:.3f} m along): '
                                        + ', '.join(hits))
         return True, -1, ''

@@ -177,14 +177,17 @@ class FreeMotionPlanner:
                             f'{np.round(lo, 4).tolist()}..{np.round(hi, 4).tolist()}')
         qa, qb = np.clip(qa, lo, hi), np.clip(qb, lo, hi)  # a measured start may overshoot
         margin = s.collision_margin
-        if not cc.is_valid(*pair(qb), margin=margin):
-            return fail(f'goal in collision (margin {margin * 1000:.0f} mm): '
-                        + ', '.join(cc.collisions(*pair(qb), margin=margin)))
+        # everything at zero margin; the pairs the motion changes at the margin as well
+        if not cc.is_valid(*pair(qb), margin=0.0):
+            return fail('goal in collision: ' + ', '.join(cc.collisions(*pair(qb), margin=0.0)))
+        if not cc.is_valid(*pair(qb), margin=margin, moving=arm):
+            return fail(f'goal closer than the collision margin ({margin * 1000:.0f} mm): '
+                        + ', '.join(cc.collisions(*pair(qb), margin=margin, moving=arm)))
         escape = tool_contact_first
-        if not cc.is_valid(*pair(qa), margin=margin):
-            if not cc.is_valid(*pair(qa), tool_contact=escape > 0, margin=0.0):
-                return fail('start in collision: ' + ', '.join(
-                    cc.collisions(*pair(qa), tool_contact=escape > 0, margin=0.0)))
+        if not cc.is_valid(*pair(qa), tool_contact=escape > 0, margin=0.0):
+            return fail('start in collision: ' + ', '.join(
+                cc.collisions(*pair(qa), tool_contact=escape > 0, margin=0.0)))
+        if not cc.is_valid(*pair(qa), margin=margin, moving=arm):
             escape = max(escape, 2.0 * margin)  # start inside the margin: leave it first
         ok, _, _ = cc.path_valid(arm, np.array([qa, qb]), qo, s.max_step, escape, margin)
         if ok:
@@ -262,7 +265,8 @@ class FreeMotionPlanner:
                 near = (start_pts is not None
                         and cc.displacement(arm, start_pts, cc.tracked_points(arm, q)) < escape)
                 pair = (other, q) if arm == 'cleaner' else (q, other)
-                return cc.is_valid(*pair, tool_contact=near, margin=0.0 if near else margin)
+                return cc.is_valid(*pair, tool_contact=near, margin=0.0 if near else margin,
+                                   moving=arm)
 
             si.setStateValidityChecker(valid)
             step = coarse * s.max_step / LEVER  # rad of joint motion between motion checks
