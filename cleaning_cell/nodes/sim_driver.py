@@ -26,6 +26,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_srvs.srv import Trigger
@@ -148,6 +149,10 @@ class SimDriver(Node):
         """declare_parameter, a refused start-up value raised as StartupError naming it."""
         override = self._parameter_overrides.get(name)
         value = override.value if override is not None else default
+        if (descriptor.type == ParameterType.PARAMETER_DOUBLE and override is not None
+                and override.type_ == Parameter.Type.INTEGER):    # state_rate:=10 means 10.0
+            value = float(value)
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
         for r in descriptor.floating_point_range:
             if (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and not r.from_value <= value <= r.to_value):
@@ -496,6 +501,18 @@ def _replace(settings, **changes):
     return replace(settings, **changes)
 
 
+def _drain(executor: MultiThreadedExecutor, timeout: float = 10.0) -> None:
+    """Wait for the callbacks still running in the executor's threads (rclpy 7.1's shutdown()
+    does not: a timer finishing after destroy_node would use a destroyed publisher)."""
+    deadline = time.monotonic() + timeout
+    for task in list(getattr(executor, '_futures', ())):
+        while not task.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if task.done() and task.exception() is not None:
+            print(f'sim_driver: a callback failed during shutdown: {task.exception()!r}',
+                  file=sys.stderr)
+
+
 def main(args=None) -> None:
     """Run the driver until SIGINT or SIGTERM: then stop the motion, write the state file and
     exit 0. A bad parameter or state file: one line on stderr, exit 2; a bad config or part:
@@ -517,6 +534,7 @@ def main(args=None) -> None:
         executor.add_node(node)
         while not quit_.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
+        _drain(executor)
         executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -66,6 +66,8 @@ def test_sigint_mid_motion_exits_0_without_a_traceback(probe):
             q0 = probe.positions(arm)
             target = q0.copy()
             target[6] += 0.4 if q0[6] < 2.5 else -0.4
+            probe.wait(lambda a=arm: probe.pub_traj[a].get_subscription_count() > 0, 30,
+                       'the driver to subscribe the trajectory topic')
             stamp = probe.stamp()
             probe.pub_traj[arm].publish(cv.joint_trajectory_from_arrays(
                 names, np.array([30.0]), target[None], stamp=stamp))
