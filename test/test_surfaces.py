@@ -198,3 +198,56 @@ def test_make_surface_errors():
         make_surface('demo_bowl', semi_axes=[0.2])
     with pytest.raises(ValueError, match='demo_bowl: tilt_deg must be in'):
         make_surface('demo_bowl', tilt_deg=60)
+
+
+# --------------------------------------------------------------------------- appended generators
+
+def test_demo_bowl_shell_is_the_bowl_with_a_closed_wall(meshes):
+    s, inner = meshes['demo_bowl_shell'], meshes['demo_bowl']
+    validate_mesh(s, 'demo_bowl_shell')
+    f = inner.n_faces
+    assert_array_equal(s.faces[:f], inner.faces)                 # inside: same faces, indices
+    assert_array_equal(s.vertices[:inner.n_vertices], inner.vertices)
+    assert (s.edge_face_counts == 2).all()                       # closed, no boundary
+    assert s.face_areas.max() <= 1e-5
+    assert s.bounds[0, 2] == pytest.approx(-0.004, abs=1e-4)     # outside bottom
+    # the outside and the band: normals out of the material (away from the inside)
+    out = s.face_normals[f:]
+    c = s.face_centroids[f:]
+    assert (out[c[:, 2] < 0.0][:, 2] < 0).all()                  # bottom faces down
+    assert 1.95 < s.total_area / inner.total_area < 2.2
+    # consistently oriented: every edge used once in each direction
+    e = np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]])
+    assert len(np.unique(e, axis=0)) == len(e)
+
+
+def test_demo_bowl_shell_errors():
+    with pytest.raises(ValueError, match='demo_bowl_shell: thickness must be a positive'):
+        make_surface('demo_bowl_shell', thickness=0.0)
+    with pytest.raises(ValueError, match='thickness must be at most 0.03'):
+        make_surface('demo_bowl_shell', thickness=0.05)
+
+
+@pytest.mark.parametrize('name,extents', [('saddle_panel', (0.36, 0.27, 0.061)),
+                                          ('elliptic_dome', (0.36, 0.28, 0.09))])
+def test_cell_parts_size_faces_and_normals(meshes, name, extents):
+    m = meshes[name]
+    validate_mesh(m, name)
+    assert_allclose(m.bounds[1] - m.bounds[0], extents, atol=2e-3)
+    assert m.face_areas.max() <= 1e-5
+    assert 8_000 < m.n_faces < 16_000
+    assert (m.face_normals[:, 2] > 0.5).all()                    # cleaned side up
+    assert (m.edge_face_counts <= 2).all()
+
+
+def test_cell_parts_follow_their_formulas(meshes):
+    v = meshes['saddle_panel'].vertices
+    X, Y = v[:, 0] / 0.18, v[:, 1] / 0.135
+    assert_allclose(v[:, 2], 0.03 * X * X * (1 + 0.2 * X) - 0.025 * Y * Y, atol=1e-12)
+    v = meshes['elliptic_dome'].vertices
+    X, Y = v[:, 0] / 0.18, v[:, 1] / 0.14
+    assert_allclose(v[:, 2], 0.09 * (1 - X * X - Y * Y) * (1 + 0.15 * X), atol=1e-9)
+    with pytest.raises(ValueError, match='saddle_panel: skew must be in'):
+        make_surface('saddle_panel', skew=0.9)
+    with pytest.raises(ValueError, match='elliptic_dome: height must be a positive'):
+        make_surface('elliptic_dome', height=-0.1)
