@@ -194,8 +194,8 @@ def test_holder_setup_change(planner, cc):
 
 
 def test_executes_in_the_sim_cell(planner, mesh):
-    """The SimCell runs the planned trajectories (its velocity and collision checks), and
-    refuses the straight line through the dish."""
+    """The SimCell runs the planned trajectories of both arms (its velocity and collision
+    checks), and refuses the straight line through the dish."""
     from cleaning_cell.sim.cell import SimCell
 
     sim = SimCell.from_passes(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces)))
@@ -208,6 +208,18 @@ def test_executes_in_the_sim_cell(planner, mesh):
             res = sim.move_joints('cleaner', names, r.times[1:], r.q[1:])
             assert res.outcome == 'succeeded', res.reason
             assert np.allclose(sim.world.joint_positions('cleaner'), goal, atol=1e-3)
+        # a setup change: the holder moves the part while the cleaner waits at home
+        goal = Q_HOLDER + np.array([0.3, 0.1, -0.2, 0.2, 0.4, -0.3, 1.0])
+        r = planner.plan_holder(sim.world.joint_positions('holder'), goal,
+                                sim.world.joint_positions('cleaner'))
+        assert r.ok, r.reason
+        res = sim.move_joints('holder', sim.world.arms['holder'].joint_names, r.times[1:],
+                              r.q[1:])
+        assert res.outcome == 'succeeded', res.reason
+        r = planner.plan_holder(goal, Q_HOLDER, Q_CLEANER)
+        res = sim.move_joints('holder', sim.world.arms['holder'].joint_names, r.times[1:],
+                              r.q[1:])
+        assert res.outcome == 'succeeded', res.reason
         t, q = time_parameterise(np.array([Q_CLEANER, Q_BEHIND]),
                                  *planner.settings.limits('cleaner'), 0.04)
         res = sim.move_joints('cleaner', names, t[1:], q[1:])

@@ -12,6 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
 
 from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.motion.collision import ARMS, CellCollision
@@ -235,10 +238,6 @@ class FreeMotionPlanner:
     def _ompl(self, arm: str, qa: NDArray, qb: NDArray, qo: NDArray, escape: float,
               time_limit: float, coarse: float) -> tuple[NDArray | None, str]:
         """OMPL geometric plan; (waypoints (M, 7) or None, reason)."""
-        from ompl import base as ob  # noqa: PLC0415 - OMPL only when the straight line fails
-        from ompl import geometric as og  # noqa: PLC0415
-        from ompl import util as ou  # noqa: PLC0415
-
         s = self.settings
         cc = self.collision
         level = ou.getLogLevel()
