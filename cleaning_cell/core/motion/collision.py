@@ -7,7 +7,9 @@ rad), each at its cell.yaml base pose. The arm links are the convex hulls of the
 link_7 (a thin ``tool tip`` disc at the face and the ``tool shank`` above it), the part is the
 full mesh as a ``BVHModelOBBRSS`` on the holder's link_7 through the grasp, the table a coal Box
 whose top face is z = 0. Which pairs may touch is written once, in :data:`ALLOWED_PAIRS` and
-:data:`CONTACT_PAIRS`. Units: metres, radians.
+:data:`CONTACT_PAIRS`. ``is_valid`` runs pinocchio's broad phase (a coal dynamic AABB tree) over
+the same pairs, margins and activations as the pairwise reference (``is_valid_pairwise``).
+Units: metres, radians.
 """
 from __future__ import annotations
 
