@@ -152,32 +152,35 @@ def thickness(probe):
 def test_driver_restarted_after_sigkill_keeps_paint_and_joints(probe, tmp_path):
     import signal  # noqa: PLC0415
 
-    from test_sim_cell import path_on_part  # noqa: PLC0415
-
     from cleaning_cell import conversions as cv  # noqa: PLC0415
     from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
 
+    # a used cell of the driver's part, without ROS: half its paint gone, the holder turned
     state = tmp_path / 'cell_state.npz'
+    part = build_part(demo_part_name())
+    with SimCell.from_passes(part.mesh.vertices, part.mesh.faces, part.stain) as cell:
+        painted = np.flatnonzero(cell.stain.thickness > 0)
+        assert painted.size > 10
+        cell.stain.thickness[painted[::2]] *= 0.25
+        q = cell.joint_positions('holder')
+        q[6] += 0.2 if q[6] < 2.5 else -0.2
+        cell.set_joints('holder', q)
+        cell.save_state(state)
+        h_used = cell.thickness()
+        q_used = {a: cell.joint_positions(a) for a in ('holder', 'cleaner')}
     drv = start_driver(state)
     try:
-        h_start = thickness(probe)
-        assert state.exists(), drv.output()              # fresh state written at start
-        assert f'no state file {state}' in drv.output()
-        probe.wait(lambda: probe.part_pose is not None, 30, 'the part pose')
-        poses, _ = path_on_part(build_part(demo_part_name()).mesh,        # over stained faces
-                                cv.matrix_from_pose(probe.part_pose.pose),
-                                np.linspace(0.09, 0.13, 15), 0.06)
-        res = probe.send_path(np.zeros(len(poses)), poses)       # abrades paint
-        assert res['outcome'] == 'succeeded', res
+        np.testing.assert_allclose(thickness(probe), h_used, rtol=1e-6)   # float32 on DDS
+        for arm, qa in q_used.items():
+            np.testing.assert_allclose(probe.settle(arm), qa, atol=1e-6, err_msg=arm)
+        assert f'state restored from {state}' in drv.output()
         names = probe.names('holder')
-        q = probe.settle('holder')
-        q[6] += 0.3 if q[6] < 2.5 else -0.3
+        q = q_used['holder'].copy()
+        q[5] += 0.15 if q[5] < 1.5 else -0.15
         res = probe.send_trajectory('holder', names, [1.0], [q])
         assert res['outcome'] == 'succeeded', res
         before = {a: probe.settle(a) for a in ('holder', 'cleaner')}
-        probe.wait(lambda: len(probe.stains) >= 3, 30, 'the stain after both commands')
-        h_before = thickness(probe)
-        assert (h_before < h_start - 1e-9).sum() > 20               # paint came off
+        np.testing.assert_allclose(before['holder'], q, atol=1e-3)
         probe.status = None
         probe.wait(lambda: probe.status is not None, 10, 'driver/status')
         write = float(cv.values_from_diagnostic(probe.status.status[0])['state_write_time'])
@@ -189,10 +192,22 @@ def test_driver_restarted_after_sigkill_keeps_paint_and_joints(probe, tmp_path):
     forget(probe)
     drv = start_driver(state)
     try:
-        for arm, q in before.items():
-            np.testing.assert_allclose(probe.settle(arm), q, atol=1e-6, err_msg=arm)
-        np.testing.assert_array_equal(thickness(probe), h_before)
+        for arm, qa in before.items():
+            np.testing.assert_allclose(probe.settle(arm), qa, atol=1e-6, err_msg=arm)
+        np.testing.assert_allclose(thickness(probe), h_used, rtol=1e-6)
         assert f'state restored from {state}' in drv.output()
+    finally:
+        assert drv.stop() == 0, drv.output()[-3000:]
+
+
+@pytest.mark.graph
+def test_missing_state_file_is_written_at_start(probe, tmp_path):
+    state = tmp_path / 'new_state.npz'
+    drv = start_driver(state)
+    try:
+        probe.positions('holder')
+        assert state.exists()
+        assert f'no state file {state}' in drv.output()
     finally:
         assert drv.stop() == 0, drv.output()[-3000:]
 
