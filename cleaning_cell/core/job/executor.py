@@ -11,16 +11,18 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cleaning_cell.core.job.ports import Arms, CommandResult, FreeMotion, FreeMotions
-from cleaning_cell.core.joint_path import retime_start, time_path
+from cleaning_cell.core.joint_path import PathIk, retime_start, time_path
 from cleaning_cell.core.pass_planner import Motion, PassPlan, PassPlanner
 from cleaning_cell.core.transforms import invert
 
+#: rad kept inside the joint limits by the lifts into and out of contact
+LIFT_MARGIN = float(np.radians(1.0))
 COMMANDS = {'holder': 'holder/joint_trajectory', 'cleaner': 'cleaner/joint_trajectory',
             'contact': 'cleaner/contact_path'}
 
@@ -130,6 +132,9 @@ class PassExecutor:
                                'holder': (planner.holder.home if planner.holder is not None
                                           else np.zeros(7))}
         self.cancelled = cancelled
+        # the lifts in and out of contact (clearance along the tool axis) may use the joint
+        # range up to LIFT_MARGIN: the contact itself keeps the planner's margin
+        self._lift_ik = PathIk(planner.cleaner, replace(s.track, limit_margin=LIFT_MARGIN))
 
     # ------------------------------------------------------------------ building blocks
     def _send_free(self, arm: str, kind: str, q: NDArray, times: NDArray, log: list,
@@ -173,8 +178,8 @@ class PassExecutor:
         q_now = self.arms.joint_positions('cleaner')
         T = p.cleaner.fk_world(q_now)
         T[:3, 3] -= s.clearance * T[:3, 2]
-        q_up, perr, aerr, ok = p.ik.solve(invert(p.cleaner.T_world_base) @ T, q_now,
-                                          iterations=200)
+        q_up, perr, aerr, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, q_now,
+                                                   iterations=200)
         ok = ok or (perr < 2e-3 and aerr < np.radians(2.0))    # backing out: near is enough
         if not ok:
             log.append(CommandRecord('escape', COMMANDS['cleaner'], 'refused',
@@ -183,8 +188,19 @@ class PassExecutor:
         Q = np.vstack([q_now, q_up])
         points = np.vstack([T[:3, 3] + s.clearance * T[:3, 2], T[:3, 3]])
         t = time_path(Q, points, s.approach_speed, self.joint_speed['cleaner'], min_dt=0.1)
-        return self.free_move('cleaner', 'escape', q_up, log, via=Q, via_times=t,
-                              tool_contact_first=s.clearance + 0.01)
+        # straight out along the axis, unchecked here: the motion starts in contact, and the
+        # driver accepts it while the contact clears (a real arm backs away the same way)
+        return self._send_free('cleaner', 'escape', Q, t, log)
+
+    def recover(self, log: list) -> bool:
+        """After a failed motion: back out, then a planned move home. False: the arm is stuck
+        (neither worked)."""
+        res = self.escape(log)
+        if res.ok:
+            return True
+        home = self.free_move('cleaner', 'recovery', self.homes['cleaner'], log,
+                              tool_contact_first=0.05)
+        return home.ok
 
     # ------------------------------------------------------------------ public
     def park(self, log: list | None = None) -> list[CommandRecord]:
@@ -210,58 +226,98 @@ class PassExecutor:
         return log
 
     def run(self, plan: PassPlan, process: object) -> PassOutcome:
-        """Execute a pass plan: approach, contacts, transits, retreat. A failed motion is
-        recorded, the tool backs out, and the next contact gets a fresh approach; the pass ends
-        with the cleaner at home."""
+        """Execute a pass plan: per contact segment, a free move to the pose ``clearance``
+        above its start (the plan's approach or transit when that path is clear, else a planned
+        motion), the contact path (the driver goes in and out along the tool axis), and at the
+        end a move home. A motion that fails is recorded; when it had started (aborted) the
+        tool backs out along its axis; the next segment is approached from where the arm is."""
         t0 = time.monotonic()
         log: list[CommandRecord] = []
         lost = False                     # the arm is not where the plan expects it
+        after_contact = False            # the arm may still touch the part (lift-off)
         contact_time = peak = 0.0
         aborted = ''
+        lead: Motion | None = None
         for m in plan.motions:
+            if m.kind != 'contact':
+                lead = m
+                continue
             if self.cancelled():
                 aborted = 'cancelled'
                 break
-            if m.kind != 'contact':
-                if lost:
-                    continue             # the next contact re-approaches from where we are
-                res = self._follow(m, log)
-                if not res.ok:
-                    lost = True
-                    if 'stopped by' in res.reason:
-                        aborted = res.reason
-                        break
-                    self.escape(log)
+            q_pre = self._pre_contact(m)
+            if q_pre is None:
+                log.append(CommandRecord('approach', COMMANDS['cleaner'], 'refused',
+                                         'no IK solution clearance above the segment start'))
+                lost = True
                 continue
-            if lost:
-                approach = self.planner._approach(self.arms.joint_positions('cleaner'), m,
-                                                  plan.T_world_part)
-                res = self._follow(approach, log, kind='approach')
-                if not res.ok:
-                    self.escape(log)
-                    continue
+            via = lead.q if (lead is not None and not lost) else None
+            res = self.free_move('cleaner', lead.kind if lead is not None else 'approach',
+                                 q_pre, log, via=self._via_to(via, q_pre),
+                                 via_times=lead.times if via is not None else None,
+                                 tool_contact_first=self._lift if after_contact else 0.0)
+            lead = None
+            if not res.ok:
+                lost = True
+                if 'stopped by' in res.reason:
+                    aborted = res.reason
+                    break
+                if res.outcome == 'aborted' and not self.recover(log):
+                    aborted = 'stuck: the arm could neither back out nor move home'
+                    break
+                continue
             res = self.arms.contact_path(m.times, m.T_world_tool, process)
             ct = float(res.values.get('contact_time', 0.0))
             contact_time += ct
             peak = max(peak, res.peak_force)
             log.append(CommandRecord('contact', COMMANDS['contact'], res.outcome, res.reason,
                                      res.duration, res.peak_force, contact_time=ct))
+            after_contact = True
             lost = not res.ok
             if lost:
                 if 'stopped by' in res.reason:
                     aborted = res.reason
                     break
-                self.escape(log)
-        if not aborted and (lost or not plan.motions or plan.motions[-1].kind != 'retreat'):
-            self.free_move('cleaner', 'retreat', self.homes['cleaner'], log)
+                if res.outcome == 'aborted' and not self.recover(log):
+                    aborted = 'stuck: the arm could neither back out nor move home'
+                    break
+        if not aborted:
+            via = lead.q if (lead is not None and not lost and lead.kind == 'retreat') else None
+            home = self.homes['cleaner']
+            res = self.free_move('cleaner', 'retreat', home, log, via=self._via_to(via, home),
+                                 via_times=lead.times if via is not None else None,
+                                 tool_contact_first=self._lift if after_contact else 0.0)
+            if res.outcome == 'aborted' and self.recover(log):
+                self.free_move('cleaner', 'retreat', home, log)
         failed = [c for c in log if c.outcome != 'succeeded']
         outcome = 'aborted' if aborted else ('partial' if failed else 'succeeded')
-        reason = aborted or '; '.join(f'{c.kind}: {c.reason}' for c in failed)
+        reasons = [f'{c.kind}: {c.reason}' for c in failed]
+        reason = '; '.join(([aborted] if aborted else []) + reasons[:4]
+                           + ([f'... {len(reasons) - 4} more'] if len(reasons) > 4 else []))
         return PassOutcome(plan.setup_index, plan.pass_number, outcome, reason, log,
                            contact_time, peak, time.monotonic() - t0,
                            sum(c.planning_time for c in log))
 
-    def _follow(self, m: Motion, log: list, kind: str | None = None) -> CommandResult:
-        """A planned free motion of the cleaner (approach, transit, retreat) from where the arm
-        stands: as planned when clear, else planned around obstacles to its end."""
-        return self.free_move('cleaner', kind or m.kind, m.q[-1], log, via=m.q, via_times=m.times)
+    @property
+    def _lift(self) -> float:
+        """m of travel a move right after a contact path may keep face contact (lift-off)."""
+        return self.planner.settings.clearance + 0.01
+
+    def _pre_contact(self, m: Motion) -> NDArray | None:
+        """(7,) the cleaner ``clearance`` above the contact's first pose (where the driver's
+        contact command starts its straight approach), seeded from the planned contact joints."""
+        p = self.planner
+        T = m.T_world_tool[0].copy()
+        T[:3, 3] -= p.settings.clearance * T[:3, 2]
+        q, perr, aerr, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, m.q[0],
+                                                iterations=200)
+        return q if ok else None
+
+    def _via_to(self, via: NDArray | None, q_goal: NDArray) -> NDArray | None:
+        """``via`` when it ends where the goal is (the planned lead-in reaches the pose above
+        the segment), else None (the plan dropped its lifted poses: plan a motion instead)."""
+        if via is None or len(via) < 2:
+            return None
+        if np.abs(via[-1] - q_goal).max() >= 0.05:
+            return None
+        return np.vstack([via[:-1], q_goal])
