@@ -25,12 +25,14 @@ def summarise(state: dict, part: str, wall_time: float, extra: dict | None = Non
     first, last, frac = removal(state)
     commands = [c for p in state['passes'] for c in p.get('commands', [])]
     commands += [c for c in state.get('commands', [])]
-    stops = Counter()
-    for c in commands:
-        if c.get('outcome') != 'succeeded':
-            from cleaning_cell.core.job.executor import stop_category  # noqa: PLC0415
+    from cleaning_cell.core.job.executor import stop_category  # noqa: PLC0415
 
+    stops, refusals = Counter(), Counter()
+    for c in commands:
+        if c.get('outcome') == 'aborted':        # the driver stopped a motion
             stops[stop_category(str(c.get('reason', '')))] += 1
+        elif c.get('outcome') not in ('succeeded', None):   # refused before any motion
+            refusals[stop_category(str(c.get('reason', '')))] += 1
     contact = sum(p.get('contact_time', 0.0) for p in state['passes'])
     busy = sum(c.get('duration', 0.0) for c in commands)
     removed_cm2 = first - last if first == first else float('nan')
@@ -40,7 +42,8 @@ def summarise(state: dict, part: str, wall_time: float, extra: dict | None = Non
         'observations': len(state['observations']), 'passes': len(state['passes']),
         'true_stained_area_removed_fraction': frac,
         'true_area_needing_a_pass_cm2': {'first': first, 'last': last},
-        'stops_by_reason': dict(stops), 'motions': len(commands),
+        'stops_by_reason': dict(stops), 'refusals_by_reason': dict(refusals),
+        'motions': len(commands),
         'contact_time_s': contact, 'robot_time_s': busy,
         'free_planning_time_s': sum(c.get('planning_time', 0.0) for c in commands),
         'cleaning_rate_cm2_s': removed_cm2 / busy if busy > 0 else 0.0,
@@ -100,7 +103,9 @@ def write_report(out: str | Path, state: dict, part: str, wall_time: float,
           f'**{state.get("end_reason", "")}**', '',
           f'Ground truth (evaluation only): stained area needing a pass {first:.1f} -> '
           f'{last:.1f} cm², **{frac:.1%} removed**. {s["passes"]} passes, {s["motions"]} '
-          f'motions, stopped motions by reason: {s["stops_by_reason"] or "none"}. Robot time '
+          f'motions; motions stopped by the driver: {s["stops_by_reason"] or "none"}; refused '
+          f'before moving (no IK or no clear path): {s["refusals_by_reason"] or "none"}. '
+          f'Robot time '
           f'{s["robot_time_s"]:.1f} s (contact {s["contact_time_s"]:.1f} s), free-move planning '
           f'{s["free_planning_time_s"]:.2f} s, cleaning rate {s["cleaning_rate_cm2_s"]:.3f} '
           f'cm²/s (the paper\'s cell: 0.167), wall {wall_time:.0f} s'

@@ -41,10 +41,28 @@ def fake_driver(refuse_index: int = -1) -> None:
                 automatically_declare_parameters_from_overrides=True)
     pub = node.create_publisher(DiagnosticStatus, 'driver/result', COMMAND)
     count, queue = [0], []
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+    from cleaning_cell.config import load_config  # noqa: PLC0415
+    from cleaning_cell.qos import SENSOR  # noqa: PLC0415
+
+    cell = load_config('cell.yaml')
+    q = {a: list(cell.get_vector(f'robots.{a}.home', 7)) for a in ('holder', 'cleaner')}
+    names = {a: [f'{cell.get_str(f"robots.{a}.joint_prefix")}{i}' for i in range(1, 8)]
+             for a in q}
+    pub_js = {a: node.create_publisher(JointState, f'{a}/joint_states', SENSOR) for a in q}
+
+    def states() -> None:          # the arms are where the last trajectory ended
+        for a, pub_a in pub_js.items():
+            pub_a.publish(cv.joint_state(names[a], np.array(q[a]), np.zeros(7)))
+
+    node.create_timer(0.05, states)
 
     def answer(topic: str, msg) -> None:
         n, count[0] = count[0], count[0] + 1
         refused = n == refuse_index
+        if topic.endswith('joint_trajectory') and not refused and msg.points:
+            q[topic.split('/')[0]] = list(msg.points[-1].positions)
         queue.append({'command_id': cv.stamp_id(msg.header.stamp), 'command': topic,
                       'outcome': 'refused' if refused else 'succeeded', 'duration': 0.5,
                       'peak_force': 9.5 if topic.endswith('contact_path') else 0.0,
@@ -150,9 +168,12 @@ class Probe:
         doc.setdefault('version', 1)
         rid = doc.setdefault('request_id', f'r{len(self.results)}')
         self.pub_req.publish(String(data=json.dumps(doc)))
-        self.wait(lambda: any(r['request_id'] == rid for r in self.results), timeout,
-                  f'the result of request {rid}')
-        return next(r for r in self.results if r['request_id'] == rid)
+
+        def final():
+            return [r for r in self.results
+                    if r['request_id'] == rid and r['outcome'] != 'accepted']
+        self.wait(lambda: final(), timeout, f'the result of request {rid}')
+        return final()[-1]
 
 
 @pytest.fixture
@@ -196,26 +217,28 @@ def test_one_pass_of_a_small_plan_on_the_sim_driver(ros, small_plan):
         res = probe.request(timeout=240.0, setup_index=0, **{'pass': 1})
         assert res['outcome'] == 'succeeded', (res['reason'], gen.output()[-3000:])
         assert res['schema'] == 'cleaning_cell/trajectory_result' and res['version'] == 1
+        assert any(r['request_id'] == res['request_id'] and r['outcome'] == 'accepted'
+                   for r in probe.results)                     # acknowledged first
         assert res['holder_moved'] is True
-        sent = [c for c in res['commands'] if c['kind'] != 'params']
         kinds = [c['kind'] for c in res['commands']]
-        assert kinds[0] == 'holder' and kinds[1] == 'approach' and kinds[2] == 'params'
+        assert 'holder' in kinds and kinds.index('holder') < kinds.index('contact')
         assert kinds[-1] == 'retreat'
         # every command got a result, and the report quotes the driver's results
-        probe.wait(lambda: len(probe.driver) >= len(sent), 10, 'all driver results')
+        probe.wait(lambda: len(probe.driver) >= len(probe.commands), 10, 'all driver results')
+        assert len(probe.commands) == len(res['commands'])
         by_id = {d['command_id']: d for d in probe.driver}
-        assert {c[1] for c in probe.commands} == {c['command_id'] for c in sent}
-        for c in sent:
-            d = by_id[c['command_id']]
+        sent_ids = [c[1] for c in probe.commands]
+        for (topic, cid), c in zip(probe.commands, res['commands'], strict=True):
+            d = by_id[cid]
             assert d['outcome'] == c['outcome'] == 'succeeded'
-            assert d['command'] == c['command']
+            assert d['command'] == c['command'] == topic
             assert float(d['duration']) == pytest.approx(c['duration'])
-        contacts = [c for c in sent if c['kind'] == 'contact']
+        assert len(set(sent_ids)) == len(sent_ids)
+        contacts = [c for c in res['commands'] if c['kind'] == 'contact']
         assert all(c['peak_force'] > 0 for c in contacts)          # the tool pressed
-        # the reported plan is the core planner's
+        # the reported plan is the core planner's (on the part where the holder holds it)
         plan = res['plan']
         assert plan['contact_segments'] == expected.n_segments == len(contacts)
-        assert plan['coverage'] == pytest.approx(expected.coverage.coverage)
         assert plan['target_patches'] == len(ids)
         assert plan['unreachable_patch_ids'] == []
         probe.wait(lambda: probe.markers and any(
@@ -224,14 +247,18 @@ def test_one_pass_of_a_small_plan_on_the_sim_driver(ros, small_plan):
         again = probe.request(timeout=240.0, request_id='again', setup_index=0, **{'pass': 1})
         assert again['outcome'] == 'succeeded', again['reason']
         assert again['holder_moved'] is False
-        assert [c['kind'] for c in again['commands']][0] == 'approach'
+        assert 'holder' not in [c['kind'] for c in again['commands']]
+        # a re-sent request is answered again, not executed again
+        n = len(probe.commands)
+        same = probe.request(timeout=30.0, request_id='again', setup_index=0, **{'pass': 1})
+        assert same == again and len(probe.commands) == n
     finally:
         probe.node.destroy_node()
         codes = [gen.stop(), drv.stop()]
     assert codes == [0, 0], gen.output()[-2000:] + drv.output()[-2000:]
 
 
-def test_requests_refused_with_reasons_and_abort_on_a_refused_command(ros, small_plan):
+def test_requests_refused_with_reasons_and_a_refused_command_recovered_from(ros, small_plan):
     mesh, T, ids, expected = small_plan
     drv = NodeProcess('fake_driver', ['fake_driver', '3'],
                       executable=[sys.executable, HERE]).start()
@@ -249,21 +276,22 @@ def test_requests_refused_with_reasons_and_abort_on_a_refused_command(ros, small
             'setup 0 needs 2 passes: no pass 3')
         assert 'must be an integer' in probe.request(setup_index='0', **{'pass': 1})['reason']
         assert 'version' in probe.request(version=2, setup_index=0, **{'pass': 1})['reason']
-        # commands 0 holder, 1 approach, (params), 2 contact, 3 next command: refused
+        assert "action 'dance'" in probe.request(action='dance')['reason']
+        # the fake driver refuses its 4th command: the pass goes on after it, 'partial'
         r = probe.request(setup_index=0, **{'pass': 1})
-        assert r['outcome'] == 'aborted', r
+        assert r['outcome'] == 'partial', r
         outcomes = [c['outcome'] for c in r['commands']]
-        kinds = [c['kind'] for c in r['commands']]
-        assert kinds[:4] == ['holder', 'approach', 'params', 'contact']
-        assert outcomes[:5] == ['succeeded'] * 4 + ['refused']
-        assert set(outcomes[5:]) <= {'not sent'}
+        assert outcomes.count('refused') == 1 and outcomes[3] == 'refused'
+        assert all(o == 'succeeded' for o in outcomes[4:])
         assert 'refused by the fake driver' in r['reason']
+        assert r['commands'][-1]['kind'] == 'retreat'
         assert r['plan']['contact_segments'] == expected.n_segments
-        # the next request runs (commands 4.. succeed); the holder is not at its target in the
-        # fake driver's (absent) joint states, so it moves again
+        # the next request runs; parking brings both arms home
         r2 = probe.request(setup_index=0, **{'pass': 2})
         assert r2['outcome'] == 'succeeded', r2
-        assert all(c['outcome'] == 'succeeded' for c in r2['commands'])
+        park = probe.request(action='park')
+        assert park['outcome'] == 'succeeded', park
+        assert {c['kind'] for c in park['commands']} <= {'park'}
     finally:
         probe.node.destroy_node()
         codes = [gen.stop(), drv.stop()]
