@@ -26,6 +26,7 @@ from cleaning_cell.qos import COMMAND, LATCHED  # noqa: E402
 
 pytestmark = pytest.mark.graph
 HERE = str(Path(__file__).resolve())
+PART = 'demo_bowl_single'   # the single-setup bowl: one small plan in one pose
 SETUP = ((0.0, -0.05, 0.40), (-0.3, 0.0, 0.0))   # part pose of the small plan: tilted to the
 # cleaner, high enough for the holder's wrist to clear the table
 
@@ -105,13 +106,13 @@ from graph_utils import NodeProcess, wait_for  # noqa: E402
 from cleaning_cell.core.pass_planner import PassPlanner  # noqa: E402
 from cleaning_cell.core.robots import load_robot  # noqa: E402
 from cleaning_cell.core.transforms import make_transform  # noqa: E402
-from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: E402
+from cleaning_cell.tools.prepare_part import build_part  # noqa: E402
 
 
 @pytest.fixture(scope='module')
 def small_plan():
     """One setup; the stained triangles within 25 mm of a blob core of the demo part, 1 pass."""
-    part = build_part(demo_part_name())
+    part = build_part(PART)
     mesh, stain = part.mesh, part.stain
     c = mesh.face_centroids
     T = make_transform(*SETUP)
@@ -185,7 +186,7 @@ def ros():
 
 def start_generator(driver='sim_driver', *extra):
     return NodeProcess('cleaning_cell.nodes.trajectory_generator',
-                       ['--ros-args', '-p', f'driver_node:={driver}',
+                       ['--ros-args', '-p', f'driver_node:={driver}', '-p', f'part:={PART}',
                         '-p', 'process.speed:=0.05', *extra]).start()
 
 
@@ -206,7 +207,8 @@ def joined(probe, timeout=60.0):
 def test_one_pass_of_a_small_plan_on_the_sim_driver(ros, small_plan):
     mesh, T, ids, expected = small_plan
     drv = NodeProcess('cleaning_cell.nodes.sim_driver', ['--ros-args', '-p', 'camera_rate:=0.0',
-                                                         '-p', 'state_rate:=20.0']).start()
+                                                         '-p', 'state_rate:=20.0',
+                                                         '-p', f'part:={PART}']).start()
     gen = start_generator('sim_driver')
     probe = Probe()
     try:

@@ -54,6 +54,8 @@ class DriverArms:
         self.timeout_factor, self.timeout_margin = timeout_factor, timeout_margin
         self._cond = threading.Condition()
         self._q: dict[str, np.ndarray | None] = {a: None for a in ARMS}
+        self._seq = {a: 0 for a in ARMS}              # joint states received per arm
+        self._fresh_after = {a: 0 for a in ARMS}      # the next reading must be newer than this
         self._results: dict[str, dict] = {}
         self._last_ns = 0
         self._process_sent: dict | None = None
@@ -75,6 +77,7 @@ class DriverArms:
         if all(n in names for n in want):
             with self._cond:
                 self._q[arm] = np.array([pos[names.index(n)] for n in want])
+                self._seq[arm] += 1
                 self._cond.notify_all()
 
     def _on_result(self, msg: DiagnosticStatus) -> None:
@@ -87,9 +90,10 @@ class DriverArms:
 
     # ------------------------------------------------------------------ Arms port
     def joint_positions(self, arm: str, timeout: float = 5.0) -> np.ndarray:
+        """(7,) rad: the latest joint state, received after the last command's result."""
         deadline = time.monotonic() + timeout
         with self._cond:
-            while self._q[arm] is None:
+            while self._q[arm] is None or self._seq[arm] <= self._fresh_after[arm]:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise TimeoutError(f'no {arm}/joint_states with joints '
@@ -131,6 +135,8 @@ class DriverArms:
                     break
                 self._cond.wait(min(left, 0.1))
             values = self._results.pop(cid, None)
+            for a in ARMS:          # positions read from now on are measured after the result
+                self._fresh_after[a] = self._seq[a]
         if values is None:
             why = ('cancelled' if self.cancelled.is_set()
                    else f'no driver/result for {topic} {cid} within {timeout:.1f} s')
