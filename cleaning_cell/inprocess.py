@@ -99,7 +99,7 @@ class InProcessCell:
         self.images: list[tuple[str, np.ndarray]] = []
 
     # ------------------------------------------------------------------ JobCell
-    def park(self) -> list[dict]:
+    def park(self, request_id: str = '') -> list[dict]:
         return [c.as_dict() for c in self.executor.park()]
 
     def observe(self) -> Seen:
@@ -136,7 +136,7 @@ class InProcessCell:
                            float(plan.uncoverable_area), float(plan.cost), plan.summary(),
                            time.perf_counter() - t0)
 
-    def present(self, setup_index: int) -> list[dict]:
+    def present(self, setup_index: int, request_id: str = '') -> list[dict]:
         plan = self.plan_result
         q_seed = self.sim.joint_positions('holder')
         target = self.passes_planner.holder_target(plan.poses[setup_index], q_seed)
@@ -149,7 +149,7 @@ class InProcessCell:
         """T_world_part from the holder's joint positions x the observed grasp."""
         return self.holder.fk_world(self.sim.joint_positions('holder')) @ self.grasp
 
-    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+    def run_pass(self, setup_index: int, pass_number: int, request_id: str = '') -> dict:
         from cleaning_cell.core.pass_sets import patches_for_pass  # noqa: PLC0415
 
         plan, part = self.plan_result, self.planner.part

@@ -14,7 +14,7 @@ from cleaning_cell.core.job.sequencer import (
 )
 
 
-class Crash(Exception):
+class CrashError(Exception):
     """Stands for the coordinator process dying."""
 
 
@@ -29,7 +29,7 @@ class FakeCell:
         self.uncoverable = uncoverable
         self.n_obs = 0
 
-    def park(self):
+    def park(self, rid):
         self.calls.append('park')
         return [{'kind': 'park', 'outcome': 'succeeded', 'reason': ''}]
 
@@ -48,16 +48,16 @@ class FakeCell:
             return PlanSummary([], [], uncoverable=12, uncoverable_area_m2=1e-4, summary='none')
         return PlanSummary([2, 1], [30, 10], summary='2 setups')
 
-    def present(self, k):
+    def present(self, k, rid):
         self.calls.append(('present', k))
         return [{'kind': 'holder', 'outcome': 'succeeded', 'reason': ''}]
 
-    def run_pass(self, k, i):
+    def run_pass(self, k, i, rid):
         self.calls.append(('pass', k, i))
         if self.crash_at is not None and self.calls.count(('pass', k, i)) == 1 \
                 and (k, i) == self.crash_at:
             self.crash_at = None
-            raise Crash()
+            raise CrashError()
         self.area *= 0.5 if k == 0 else 0.2
         return {'setup_index': k, 'pass_number': i, 'outcome': 'succeeded', 'reason': '',
                 'contact_time': 1.0, 'commands': []}
@@ -104,7 +104,7 @@ def test_a_refused_observation_ends_the_job_with_the_reason():
 
 def test_state_is_saved_and_a_crash_resumes_with_nothing_lost(tmp_path):
     cell = FakeCell(area=1e-4, crash_at=(0, 2))
-    with pytest.raises(Crash):
+    with pytest.raises(CrashError):
         run(cell, tmp_path, rounds=5)
     saved = json.loads((tmp_path / 'state.json').read_text())
     assert saved['phase'] == 'execute' and saved['todo'] == [[0, 2], [1, 1]]

@@ -56,7 +56,8 @@ class Probe:
         self.got: dict[str, list] = {'plan/setups': [], 'plan/assignment': [],
                                      'plan/markers': [], 'setup_planner/status': []}
         for topic, typ in (('plan/setups', PoseArray), ('plan/assignment', PointCloud2),
-                           ('plan/markers', MarkerArray), ('setup_planner/status', DiagnosticStatus)):
+                           ('plan/markers', MarkerArray),
+                           ('setup_planner/status', DiagnosticStatus)):
             self.node.create_subscription(typ, topic, self.got[topic].append, LATCHED)
         self.pub = self.node.create_publisher(PointCloud2, 'stain/patches', LATCHED)
         self.plan = self.node.create_client(Trigger, 'setup_planner/plan')

@@ -16,7 +16,6 @@ import json
 import sys
 import threading
 import time
-import uuid
 
 import numpy as np
 import rclpy
@@ -98,8 +97,6 @@ class DdsCell:
         self.stop_client = node.create_client(Trigger, 'driver/stop', callback_group=group)
         self.request_timeout = 900.0
         self.service_timeout = 60.0
-        self.job_id = uuid.uuid4().hex[:8]
-        self._n = 0
 
     # ------------------------------------------------------------------ plumbing
     def _on_result(self, msg: String) -> None:
@@ -146,6 +143,9 @@ class DdsCell:
                 res = self.results.get(request_id)
                 if res is not None and res.get('outcome') == 'accepted':
                     acked = True
+                elif res is not None and str(res.get('reason', '')).startswith('busy with'):
+                    self.results.pop(request_id)     # an earlier request still runs: wait
+                    acked = False
                 elif res is not None:
                     return self.results.pop(request_id)
                 if now > deadline:
@@ -153,13 +153,9 @@ class DdsCell:
                                    f'{self.request_timeout:g} s')
                 self.cond.wait(0.1)
 
-    def _rid(self, what: str) -> str:
-        self._n += 1
-        return f'{self.job_id}-{self._n}-{what}'
-
     # ------------------------------------------------------------------ JobCell
-    def park(self) -> list[dict]:
-        return self.execute({'action': 'park'}, self._rid('park')).get('commands', [])
+    def park(self, request_id: str) -> list[dict]:
+        return self.execute({'action': 'park'}, request_id).get('commands', [])
 
     def observe(self) -> Seen:
         with self.cond:
@@ -201,18 +197,17 @@ class DdsCell:
                            float(status.get('cost_s', 0.0)), res.message,
                            time.monotonic() - t0)
 
-    def present(self, setup_index: int) -> list[dict]:
-        res = self.execute({'action': 'present', 'setup_index': setup_index},
-                           self._rid(f'present{setup_index}'))
+    def present(self, setup_index: int, request_id: str) -> list[dict]:
+        res = self.execute({'action': 'present', 'setup_index': setup_index}, request_id)
         cmds = res.get('commands', [])
         if res.get('outcome') != 'succeeded' and not cmds:
             cmds = [{'kind': 'holder', 'outcome': res.get('outcome'),
                      'reason': res.get('reason', '')}]
         return cmds
 
-    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+    def run_pass(self, setup_index: int, pass_number: int, request_id: str) -> dict:
         res = self.execute({'action': 'pass', 'setup_index': setup_index, 'pass': pass_number},
-                           self._rid(f's{setup_index}p{pass_number}'))
+                           request_id)
         plan = res.get('plan') or {}
         cmds = res.get('commands', [])
         return {'setup_index': setup_index, 'pass_number': pass_number,

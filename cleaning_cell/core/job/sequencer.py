@@ -17,6 +17,7 @@ import json
 import os
 import tempfile
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -63,8 +64,9 @@ class JobError(RuntimeError):
 class JobCell(Protocol):
     """What the sequencer drives. Every method blocks until its step is done."""
 
-    def park(self) -> list[dict]:
-        """Both arms to their observation poses; the commands' records."""
+    def park(self, request_id: str) -> list[dict]:
+        """Both arms to their observation poses; the commands' records. ``request_id``: the
+        same id for the same step of the same job (a re-sent step is not done twice)."""
 
     def observe(self) -> Seen:
         """Capture, localise, segment. Raises JobError when the observation is refused."""
@@ -73,10 +75,10 @@ class JobCell(Protocol):
         """Plan setups for what the last observation saw (``executed``: setups of this job
         already executed, most recent last, for the planner's setup cost)."""
 
-    def present(self, setup_index: int) -> list[dict]:
+    def present(self, setup_index: int, request_id: str) -> list[dict]:
         """The holder presents the part in setup ``setup_index`` of the current plan."""
 
-    def run_pass(self, setup_index: int, pass_number: int) -> dict:
+    def run_pass(self, setup_index: int, pass_number: int, request_id: str) -> dict:
         """Plan and execute pass ``pass_number`` of a setup; a PassOutcome.as_dict()."""
 
 
@@ -133,7 +135,8 @@ class JobStore:
 
 
 def new_state(settings: JobSettings) -> dict:
-    return {'schema': STATE_SCHEMA, 'version': STATE_VERSION, 'settings': asdict(settings),
+    return {'schema': STATE_SCHEMA, 'version': STATE_VERSION, 'job_id': uuid.uuid4().hex[:8],
+            'settings': asdict(settings),
             'phase': 'observe', 'round': 0, 'finished': False, 'end_reason': '',
             'observations': [], 'plans': [], 'passes': [], 'commands': [], 'todo': [],
             'current_setup': None, 'executed_setups': [], 'elapsed_s': 0.0, 'restarts': 0,
@@ -203,7 +206,9 @@ class JobSequencer:
     def _observe(self, resume: bool = False) -> None:
         st = self.state
         self._status('parking')
-        st['commands'] += [dict(c, round=st['round'], step='park') for c in self.cell.park()]
+        rid = f'{st["job_id"]}-o{len(st["observations"])}-park'
+        st['commands'] += [dict(c, round=st['round'], step='park')
+                           for c in self.cell.park(rid)]
         self._status('observing')
         try:
             seen = self.cell.observe()
@@ -268,7 +273,7 @@ class JobSequencer:
                 return
             if st['current_setup'] != k:
                 self._status('presenting', k, i)
-                cmds = self.cell.present(k)
+                cmds = self.cell.present(k, f'{st["job_id"]}-r{st["round"]}-present{k}')
                 st['commands'] += [dict(c, round=st['round'], step=f'present {k}')
                                    for c in cmds]
                 bad = [c for c in cmds if c.get('outcome') != 'succeeded']
@@ -282,7 +287,7 @@ class JobSequencer:
                 st['executed_setups'].append(k)
                 self._save()
             self._status('cleaning', k, i)
-            out = self.cell.run_pass(k, i)
+            out = self.cell.run_pass(k, i, f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}')
             out = dict(out, round=st['round'], elapsed_s=self._elapsed())
             st['passes'].append(out)
             st['todo'].pop(0)
