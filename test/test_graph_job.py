@@ -1,0 +1,43 @@
+"""The main job as a user runs it: `bash scripts/run_job.sh` starts every node as its own
+process over DDS, the job runs to its end, every process stops cleanly, and the report is
+written from what the graph published (ground truth only in its evaluation columns)."""
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+
+def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
+    out = tmp_path / 'report'
+    env = dict(os.environ)
+    res = subprocess.run(['bash', 'scripts/run_job.sh', '--part', 'demo_bowl_single',
+                          '--rounds', '2', '--out', str(out)], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=900)
+    log = res.stdout + res.stderr
+    assert res.returncode == 0, log[-4000:]
+    # five node processes, each with its own log, all stopped cleanly (run_job names any other)
+    logs = sorted(p.name for p in (out / 'logs').glob('*.log') if not p.name.startswith('py'))
+    assert logs == ['cell_manager.log', 'perception.log', 'setup_planner.log',
+                    'sim_driver.log', 'trajectory_generator.log']
+    assert 'exited' not in res.stderr and 'Traceback' not in log, log[-4000:]
+    for name in logs:
+        assert 'Traceback' not in (out / 'logs' / name).read_text(), name
+    # progress came from cell/status
+    assert 'cell/status: cleaning: round 0, setup 1/1, pass 1' in res.stdout
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['mode'] == 'graph' and summary['clean'] is True
+    assert summary['true_stained_area_removed_fraction'] >= 0.99, summary
+    assert summary['stops_by_reason'] == {}, summary      # no motion stopped by the driver
+    state = json.loads((out / 'job' / 'state.json').read_text())
+    done = [(p['round'], p['setup_index'], p['pass_number']) for p in state['passes']]
+    planned = [(p['round'], k, i) for p in state['plans'] for k, n in enumerate(p['passes'])
+               for i in range(1, n + 1)]
+    assert done == planned                              # every planned pass once, in order
+    report = (out / 'report.md').read_text()
+    assert report.startswith('# Cleaning job report: demo_bowl_single')
+    assert '## Passes' in report and (out / 'camera.png').stat().st_size > 10_000
