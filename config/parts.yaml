@@ -44,6 +44,7 @@ parts:
     # three part poses (the cleaner reaches about half the outer wall per pose). The planner
     # with planner.yaml defaults plans 3 setups, 0 unreachable, for each of seeds 0..3 here;
     # larger spots (n_blobs 3..200) need only 1 or 2. test/test_demo_parts.py checks it.
+    # 454 of the 1000 triangles are inside; the camera's observation pose sees only those.
     generator: demo_bowl_shell
     params:
       thickness: 0.004               # m, the wall

@@ -13,8 +13,11 @@ pytestmark = pytest.mark.slow
 
 def test_job_one_round_cleans_and_reports(tmp_path):
     out = tmp_path / 'report'
-    res = subprocess.run([sys.executable, '-m', 'cleaning_cell.job', '--rounds', '1', '--out',
-                          str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    # the single-setup bowl: its stain is all inside, in the camera's view (the default demo's
+    # outside spots are not seen from the observation pose)
+    res = subprocess.run([sys.executable, '-m', 'cleaning_cell.job', '--part', 'demo_bowl_single',
+                          '--rounds', '1', '--out', str(out)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
     summary = json.loads((out / 'summary.json').read_text())
     first = summary['rounds'][0]
