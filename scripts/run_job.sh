@@ -60,7 +60,7 @@ trap 'exit 130' INT TERM
 part_args=()
 [ -n "$part" ] && part_args=(-p "part:=$part")
 run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz"
-run_node perception "${part_args[@]}"
+run_node perception "${part_args[@]}" -p "state_file:=$out/job/perception_state.npz"
 run_node setup_planner "${part_args[@]}"
 run_node trajectory_generator "${part_args[@]}"
 run_node cell_manager "${part_args[@]}" -p "rounds:=$rounds" -p "job_folder:=$out/job" \

@@ -4,6 +4,8 @@ node and the in-process job both call :class:`StainObserver`.
 """
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 from dataclasses import dataclass, field, replace
 
@@ -27,9 +29,16 @@ from cleaning_cell.core.localisation import (
 )
 from cleaning_cell.core.mesh import PartMesh
 from cleaning_cell.core.robots import RobotModel, load_robot
-from cleaning_cell.core.stain_segmentation import SegmentationParams
+from cleaning_cell.core.stain_segmentation import Segmentation, SegmentationParams
 from cleaning_cell.core.transforms import apply, make_transform
 from cleaning_cell.core.triangle_passes import FrameStain, VisibilityParams, stain_from_frame
+
+STATE_SCHEMA = 'cleaning_cell/observer_state'
+STATE_VERSION = 1
+
+
+class ObserverStateError(ValueError):
+    """A saved observer state that cannot be used (unreadable, another part); says which file."""
 
 
 @dataclass
@@ -165,3 +174,63 @@ class StainObserver:
         t['performance'] = time.perf_counter() - t0
         return Observation(loc, frame, perf, self.passes.copy(), self.observed.copy(),
                            stained_area(self.mesh, self.passes), first, t)
+
+    # ------------------------------------------------------------------ memory on disk
+    def save_state(self, path: str, part: str = '') -> None:
+        """Write what the next observation needs from the earlier ones (the first view's
+        palette, the per-triangle passes and observed flags) to ``path`` (.npz), atomically
+        (temp file, fsync, rename). ``part``: the part's name, checked by :meth:`load_state`."""
+        folder = os.path.dirname(os.path.abspath(path))
+        os.makedirs(folder, exist_ok=True)
+        pal = self.palette
+        data = {'schema': np.array(STATE_SCHEMA), 'version': np.array(STATE_VERSION),
+                'part': np.array(part), 'n_faces': np.array(self.mesh.n_faces),
+                'has_passes': np.array(self.passes is not None),
+                'passes': (self.passes if self.passes is not None
+                           else np.zeros(self.mesh.n_faces, np.int64)),
+                'observed': self.observed,
+                'has_palette': np.array(pal is not None),
+                'palette_centres': (np.asarray(pal.centres, float) if pal is not None
+                                    else np.zeros((0, 3))),
+                'palette_passes': (np.asarray(pal.passes, np.int64) if pal is not None
+                                   else np.zeros(0, np.int64)),
+                'palette_counts': (np.asarray(pal.counts, np.int64) if pal is not None
+                                   else np.zeros(0, np.int64))}
+        fd, tmp = tempfile.mkstemp(prefix='.observer.', suffix='.npz', dir=folder)
+        try:
+            with os.fdopen(fd, 'wb') as f:
+                np.savez(f, **data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def load_state(self, path: str, part: str = '') -> None:
+        """Restore what :meth:`save_state` wrote. Raises ObserverStateError (naming the file)
+        when it is unreadable or was written for another part (name or triangle count); the
+        observer is unchanged then."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise ObserverStateError(f'{path}: not a readable observer state: {exc}') from None
+        if str(d.get('schema', '')) != STATE_SCHEMA or int(d.get('version', -1)) != STATE_VERSION:
+            raise ObserverStateError(f'{path}: not an observer state of version '
+                                     f'{STATE_VERSION} (schema {STATE_SCHEMA!r})')
+        saved_part, n = str(d['part']), int(d['n_faces'])
+        if (part and saved_part and saved_part != part) or n != self.mesh.n_faces:
+            raise ObserverStateError(f'{path}: written for part {saved_part!r} with {n} '
+                                     f'triangles, not part {part!r} with {self.mesh.n_faces}')
+        if d['passes'].shape != (n,) or d['observed'].shape != (n,):
+            raise ObserverStateError(f'{path}: per-triangle arrays do not have {n} entries')
+        self.passes = d['passes'].astype(np.int64) if bool(d['has_passes']) else None
+        self.observed = d['observed'].astype(bool)
+        self.palette = None
+        if bool(d['has_palette']):
+            self.palette = Segmentation(np.zeros((0, 0), np.int16),
+                                        d['palette_centres'].astype(float),
+                                        d['palette_passes'].astype(np.int64),
+                                        d['palette_counts'].astype(np.int64))

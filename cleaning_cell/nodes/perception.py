@@ -3,6 +3,8 @@ the stain and publish the pose, the per-triangle stain map, C_p and a debug imag
 """
 from __future__ import annotations
 
+import os
+import sys
 import threading
 import time
 
@@ -27,7 +29,7 @@ from cleaning_cell import conversions as conv
 from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.localisation import LocalisationError
 from cleaning_cell.core.mesh import MeshError, PartMesh
-from cleaning_cell.core.observation import StainObserver
+from cleaning_cell.core.observation import ObserverStateError, StainObserver
 from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import node_part_mesh
@@ -73,6 +75,10 @@ class PerceptionNode(Node):
             'm, radius of the capsules around the arm links', 0.0, 0.5))
         self.declare_parameter('n_clusters', 4, _descriptor(
             'N_c: k-means clusters, passes 0 .. N_c - 1', 2, 8, integer=True))
+        self.declare_parameter('state_file', '', _descriptor(
+            '.npz keeping the memory of earlier observations (first view\'s palette, passes '
+            'and observed flags per triangle) across restarts: loaded at start if it exists, '
+            'written after every accepted observation; empty: none'))
         self.add_on_set_parameters_callback(self._check_parameters)
 
         cfg_name = self.get_parameter('config_file').value
@@ -82,6 +88,15 @@ class PerceptionNode(Node):
         # the core pipeline (localise, segment, fuse, C_p) and its per-triangle state
         self.observer = StainObserver.from_config(self.mesh, self.cfg, self.cell)
         self.camera = self.observer.camera
+        self._state_file = self.get_parameter('state_file').value
+        if self._state_file and os.path.exists(self._state_file):
+            self.observer.load_state(self._state_file, self.mesh.name)   # ObserverStateError
+            ob = self.observer
+            stained = int((ob.passes > 0).sum()) if ob.passes is not None else 0
+            self.get_logger().info(
+                f'observation memory restored from {self._state_file}: '
+                f'{int(ob.observed.sum())} triangles observed, {stained} stained, palette '
+                f'{"kept" if ob.palette is not None else "none"}')
 
         self._lock = threading.Condition()
         self._rgb = self._cloud = self._info = None
@@ -125,7 +140,7 @@ class PerceptionNode(Node):
             if p.name == 'n_clusters' and not (isinstance(p.value, int) and 2 <= p.value <= 8):
                 return SetParametersResult(successful=False,
                                            reason=f'n_clusters must be in 2..8, got {p.value!r}')
-            if (p.name in ('part', 'part_folder', 'mesh_file', 'config_file')
+            if (p.name in ('part', 'part_folder', 'mesh_file', 'config_file', 'state_file')
                     and self.executor is not None):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} is read at start-up only')
@@ -258,6 +273,13 @@ class PerceptionNode(Node):
 
         obs = self.observer.observe(rgb, cloud, camera, prior, joints, self._n_clusters())
         t.update(obs.timings)
+        if self._state_file:                # the memory on disk before anything is published
+            t0 = time.perf_counter()
+            try:
+                self.observer.save_state(self._state_file, self.mesh.name)
+            except OSError as exc:
+                self.get_logger().error(f'state file {self._state_file}: write failed: {exc}')
+            t['state'] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         loc, perf, area = obs.localisation, obs.performance, obs.stained_area
@@ -306,6 +328,9 @@ def main(args: list[str] | None = None) -> None:
         except ConfigError as exc:
             print(f'perception: {exc}', flush=True)
             raise SystemExit(1) from None
+        except ObserverStateError as exc:      # one line naming the file
+            print(f'perception: {exc}', file=sys.stderr, flush=True)
+            raise SystemExit(2) from None
         executor = MultiThreadedExecutor(num_threads=3)
         executor.add_node(node)
         executor.spin()
