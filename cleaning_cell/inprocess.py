@@ -38,6 +38,53 @@ class SimArms:
         return 'nothing to stop (in-process commands block)'
 
 
+def observation_views(cell: Config) -> list[NDArray[np.float64]]:
+    """The holder's observation configurations (cell.yaml ``observation.views``; default its
+    home alone), (7,) rad each."""
+    from cleaning_cell.config import ConfigError  # noqa: PLC0415
+
+    if not cell.has('observation.views'):
+        return [np.asarray(cell.get_vector('robots.holder.home', 7), float)]
+    views = cell.get('observation.views')
+    if not isinstance(views, list) or not views:
+        raise ConfigError(f'{cell.source}: field \'observation.views\': a list of joint '
+                          f'configurations, got {views!r}')
+    out = []
+    for k, q in enumerate(views):
+        if (not isinstance(q, list) or len(q) != 7
+                or not all(isinstance(v, (int, float)) for v in q)):
+            raise ConfigError(f'{cell.source}: field \'observation.views[{k}]\': 7 joint '
+                              f'angles (rad), got {q!r}')
+        out.append(np.asarray(q, float))
+    return out
+
+
+def part_views(part: str, cell: Config) -> int:
+    """How many observation views a parts.yaml part uses (``observation_views``, default 1),
+    checked against cell.yaml's list."""
+    from cleaning_cell.config import ConfigError  # noqa: PLC0415
+
+    parts = load_config('parts.yaml')
+    field = f'parts.{part}.observation_views'
+    n = parts.get_int(field, lo=1, hi=100) if parts.has(field) else 1
+    available = len(observation_views(cell))
+    if n > available:
+        raise ConfigError(f'{parts.source}: field {field!r}: {n} views, but cell.yaml '
+                          f'observation.views has {available}')
+    return n
+
+
+def contact_check(motions, q_holder: NDArray):
+    """A contact-configuration check for the pass planner from the free-motion planner's
+    collision model (tool face on the part allowed, 0 margin), or None without one."""
+    collision = getattr(motions, 'collision', None)
+    if collision is None:
+        return None
+    q_h = np.asarray(q_holder, float).copy()
+    return lambda q: collision.is_valid(q_h, q, tool_contact=True, margin=0.0,
+                                        moving='cleaner')
+
+
 def make_free_motions(cell: Config, mesh, grasp: NDArray, speeds: dict):
     """The collision-checked free-motion planner when core/motion is available (pinocchio +
     coal + OMPL), else straight unchecked moves."""
@@ -94,13 +141,14 @@ class InProcessCell:
         self.arms = SimArms(sim)
         self.executor = PassExecutor(self.arms, self.passes_planner, self.motions,
                                      holder_speed=holder_speed)
+        self.views = observation_views(self.cell_cfg)
         self.plan_result = None
         self.stain_part = None
         self.images: list[tuple[str, np.ndarray]] = []
 
     # ------------------------------------------------------------------ JobCell
-    def park(self, request_id: str = '') -> list[dict]:
-        return [c.as_dict() for c in self.executor.park()]
+    def park(self, request_id: str = '', view: int = 0) -> list[dict]:
+        return [c.as_dict() for c in self.executor.park(holder_view=self.views[view])]
 
     def observe(self) -> Seen:
         from cleaning_cell.core.setup_planning import part_from_stain  # noqa: PLC0415
@@ -155,6 +203,8 @@ class InProcessCell:
         plan, part = self.plan_result, self.planner.part
         mine = plan.assignment == setup_index
         ids = patches_for_pass(part.patch_ids[mine], part.passes[mine], pass_number)
+        self.passes_planner.contact_valid = contact_check(
+            self.motions, self.sim.joint_positions('holder'))
         pp = self.passes_planner.plan_pass(self.part_pose_now(), ids, pass_number, setup_index,
                                            q_start=self.sim.joint_positions('cleaner'),
                                            holder=None)

@@ -29,7 +29,7 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
         time_budget: float = 0.0, resume: bool = False) -> tuple[dict, dict]:
     """Run the job in-process; returns (final job state, summary)."""
     from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings, JobStore  # noqa
-    from cleaning_cell.inprocess import InProcessCell  # noqa: PLC0415
+    from cleaning_cell.inprocess import InProcessCell, part_views  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
     from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
     from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
@@ -46,8 +46,9 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
         store = JobStore(out / 'job')
         if not resume and store.path.exists():
             store.path.unlink()
-        seq = JobSequencer(cell, JobSettings(name, rounds, stop_area_cm2 * 1e-4, time_budget),
-                           store, evaluate=cell.evaluate, log=log)
+        settings = JobSettings(name, rounds, stop_area_cm2 * 1e-4, time_budget,
+                               part_views(name, cell_cfg))
+        seq = JobSequencer(cell, settings, store, evaluate=cell.evaluate, log=log)
         state = seq.run()
         summary = write_report(out, state, name, time.perf_counter() - log.t0, cell.images,
                                log.lines, {'sim_time_s': sim.time, 'mode': 'in-process'})

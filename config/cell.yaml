@@ -73,3 +73,14 @@ motion_planning:                     # free-space repositioning moves (core/moti
   sample_dt: 0.04                    # s between trajectory points (the sim interpolates linearly)
   # joints stay reachability.joint_margin_deg (default 5) inside their limits; override here
   # with joint_margin_deg
+
+observation:                         # where the holder shows the part to the camera
+  # holder joint configurations (rad), one per view; the first is robots.holder.home (the
+  # opening of the demo bowl to the camera), the others turn its outside to the camera (the
+  # first three views together see 96 % of the demo bowl shell's triangles). A part uses the
+  # first parts.yaml `observation_views` of them (default 1); perception fuses the views.
+  views:
+    - [1.69, -1.62, -1.66, -2.04, 0.97, 0.8, 0.0]
+    - [1.69, -1.62, -1.66, -2.04, 2.57, 2.0, -1.5]
+    - [1.69, -1.62, -1.66, -2.04, 2.57, 2.0, 1.5]
+    - [1.69, -1.62, -1.66, -2.04, -0.63, 0.2, 0.0]

@@ -46,6 +46,7 @@ parts:
     # larger spots (n_blobs 3..200) need only 1 or 2. test/test_demo_parts.py checks it.
     # 454 of the 1000 triangles are inside; the camera's observation pose sees only those.
     generator: demo_bowl_shell
+    observation_views: 3             # cell.yaml observation.views: the inside, then the outside
     params:
       thickness: 0.004               # m, the wall
       semi_axes: [0.2021, 0.1555]    # the rest as demo_bowl_single

@@ -12,27 +12,36 @@ pytestmark = pytest.mark.slow
 
 
 def test_job_one_round_cleans_and_reports(tmp_path):
+    """The in-process job (the graph's sequencer on in-process ports), one round: exit 1 since
+    one round does not finish the part, and says why on its last line."""
     out = tmp_path / 'report'
-    # the single-setup bowl: its stain is all inside, in the camera's view (the default demo's
-    # outside spots are not seen from the observation pose)
     res = subprocess.run([sys.executable, '-m', 'cleaning_cell.job', '--part', 'demo_bowl_single',
                           '--rounds', '1', '--out', str(out)], cwd=ROOT, capture_output=True,
                          text=True, timeout=600)
-    assert res.returncode == 0, res.stdout + res.stderr
+    state = json.loads((out / 'job' / 'state.json').read_text())
+    if state['clean']:
+        assert res.returncode == 0, res.stdout + res.stderr
+    else:
+        assert res.returncode == 1, res.stdout + res.stderr
+        assert res.stderr.strip().splitlines()[-1].startswith(
+            'cleaning_cell.job: stopped before the part was clean: round budget spent')
     summary = json.loads((out / 'summary.json').read_text())
-    first = summary['rounds'][0]
+    first = state['observations'][0]
+    truth = first['evaluation']
     # perception (camera only) within 10 % of the ground-truth stained area
-    assert first['stained_area_true_cm2'] > 50
-    assert abs(first['stained_area_estimated_cm2'] - first['stained_area_true_cm2']) \
-        <= 0.1 * first['stained_area_true_cm2']
-    assert first['pose_error_mm'] < 2.0 and first['pose_error_deg'] < 0.5
-    assert summary['passes'], 'no pass was executed'
+    assert truth['area_needing_a_pass_cm2'] > 50
+    assert abs(first['stained_area_m2'] * 1e4 - truth['area_needing_a_pass_cm2']) \
+        <= 0.1 * truth['area_needing_a_pass_cm2']
+    assert truth['pose_error_mm'] < 2.0 and truth['pose_error_deg'] < 0.5
+    assert state['passes'], 'no pass was executed'
     assert summary['contact_time_s'] > 0
+    assert summary['mode'] == 'in-process'
     # the stain under the executed passes came off (ground truth, evaluation only)
-    assert summary['final_ground_truth']['paint_volume_left'] < 0.9
-    assert summary['true_stained_area_removed_fraction'] > 0.3
+    assert state['observations'][-1]['evaluation']['paint_volume_left'] < 0.5
+    assert summary['true_stained_area_removed_fraction'] > 0.8
+    assert summary['stops_by_reason'] == {}, summary      # no motion stopped by the driver
     report = (out / 'report.md').read_text()
-    assert report.startswith('# Cleaning job report: demo_bowl')
+    assert report.startswith('# Cleaning job report: demo_bowl_single')
     assert (out / 'camera.png').stat().st_size > 10_000
     assert (out / 'stain_area.png').is_file()
 

@@ -29,7 +29,7 @@ class FakeCell:
         self.uncoverable = uncoverable
         self.n_obs = 0
 
-    def park(self, rid):
+    def park(self, rid, view=0):
         self.calls.append('park')
         return [{'kind': 'park', 'outcome': 'succeeded', 'reason': ''}]
 
@@ -99,7 +99,8 @@ def test_every_patch_uncoverable_ends_the_job():
 def test_a_refused_observation_ends_the_job_with_the_reason():
     state = run(FakeCell(area=1.0, refuse_observation_at=2), rounds=3)
     assert not state['clean']
-    assert state['end_reason'] == 'observation refused: poor fit: a different part in view?'
+    assert state['end_reason'] == ('observation refused (view 0): poor fit: a different part in '
+                                  'view?')
 
 
 def test_state_is_saved_and_a_crash_resumes_with_nothing_lost(tmp_path):
@@ -141,3 +142,16 @@ def test_status_is_reported_at_every_step():
     assert cleaning[0]['setup'] == '1/2' and cleaning[0]['pass'] == 1
     assert cleaning[2]['setup'] == '2/2' and cleaning[2]['passes_left'] == 1
     assert seen[-1]['end_reason'].startswith('clean')
+
+
+def test_every_observation_shows_the_part_in_each_view():
+    class ViewCell(FakeCell):
+        def park(self, rid, view=0):
+            self.calls.append(('park', view, rid.split('-', 1)[1]))
+            return []
+
+    cell = ViewCell(area=1e-3)
+    state = run(cell, rounds=5, views=2)
+    assert cell.calls[:5] == [('park', 0, 'o0-park0'), 'observe', ('park', 1, 'o0-park1'),
+                              'observe', ('plan', ())]
+    assert [v['view'] for v in state['observations'][0]['views']] == [0, 1]

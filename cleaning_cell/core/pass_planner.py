@@ -12,6 +12,7 @@ plan counts as lead time in t_r. The holding arm's joint target for the setup is
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -271,6 +272,11 @@ class PassPlanner:
         #: tilt allowed from the face normal when the smoothed normal is out of reach
         self.cone = max(0.0, self.settings.tilt_tolerance - 2.0 * self.settings.track.axis_tol)
         self._reach = reachability_pair(cleaner, self.cone)
+        #: optional check of a contact configuration q (nq,): True when nothing but the tool
+        #: face touches the part (set by the executor's owner from the cell's collision model
+        #: and the holder's configuration); waypoints that fail it are split off like
+        #: unreachable ones
+        self.contact_valid: Callable[[NDArray[np.float64]], bool] | None = None
 
     # ------------------------------------------------------------------ public
     def holder_target(self, T_world_part: ArrayLike, q_seed: ArrayLike | None = None
@@ -428,6 +434,8 @@ class PassPlanner:
             track = self.ik.track(T_b, q_prev, skip=skip)
             if seg.is_dab and (track.new_branch[1:].any() or not track.ok.all()):
                 track = self.ik.track_best(T_b, skip=skip, first=track)
+            if self.contact_valid is not None:     # the arm, not only the tool tip, is clear
+                track.ok &= np.array([self.contact_valid(q) for q in track.q])
             ranges, dropped = split_ranges(track.ok, track.new_branch, seg.arc_length,
                                            s.min_segment_length)
             if dropped.size:

@@ -7,6 +7,12 @@ sequencer (core/job/sequencer.py) over DDS clients of the other nodes: ``percept
 after every step (atomically); a restarted cell_manager with the same folder resumes the job
 (it re-observes first) when ``resume`` is true.
 
+A node that restarts under the job does not end it: a perception or setup_planner call whose
+node died (a new instance of it appeared, or it left the graph) is sent again once the node is
+back (up to ``restart_timeout`` s); a trajectory request is re-sent to a restarted generator
+(same request id: answered, never run twice); after the driver's loss the job waits for
+``driver/status`` again before the interrupted step runs again.
+
 Evaluation only: with ``record_ground_truth`` the sim's ``ground_truth/stain`` is recorded
 beside each observation for the report; the sequencer never reads it.
 """
@@ -16,10 +22,11 @@ import json
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -30,7 +37,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as cv
-from cleaning_cell.config import ConfigError
+from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.job.sequencer import (
     JobError,
     JobSequencer,
@@ -39,7 +46,9 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
-from cleaning_cell.qos import COMMAND, LATCHED
+from cleaning_cell.inprocess import part_views
+from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
+from cleaning_cell.tools.prepare_part import demo_part_name
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 
@@ -87,6 +96,9 @@ class DdsCell:
             node.create_subscription(typ, topic, cb, LATCHED, callback_group=group)
         node.create_subscription(String, 'trajectory/result', self._on_result, COMMAND,
                                  callback_group=group)
+        self.driver_status = Latest(self.cond)
+        node.create_subscription(DiagnosticArray, 'driver/status', self.driver_status, SENSOR,
+                                 callback_group=group)
         self.pub_execute = node.create_publisher(String, 'trajectory/execute', COMMAND)
         self.observe_client = node.create_client(Trigger, 'perception/observe',
                                                  callback_group=group)
@@ -97,6 +109,8 @@ class DdsCell:
         self.stop_client = node.create_client(Trigger, 'driver/stop', callback_group=group)
         self.request_timeout = 900.0
         self.service_timeout = 60.0
+        self.restart_timeout = 60.0       # s to wait for a node that died under a call
+        self._seen_ids: np.ndarray | None = None      # stained triangles of the last observe
 
     # ------------------------------------------------------------------ plumbing
     def _on_result(self, msg: String) -> None:
@@ -122,18 +136,115 @@ class DdsCell:
             raise JobError(f'{what} did not answer within {timeout:g} s')
         return future.result()
 
+    def _instances(self, topic: str, node_name: str, subscribers: bool = False) -> set:
+        """Endpoint ids of ``node_name``'s publishers (subscriptions) on ``topic``: a new id is
+        a new instance of the node (a killed node stays in the graph until its lease ends)."""
+        get = (self.node.get_subscriptions_info_by_topic if subscribers
+               else self.node.get_publishers_info_by_topic)
+        return {tuple(i.endpoint_gid) for i in get(self.node.resolve_topic_name(topic))
+                if i.node_name == node_name}
+
+    def call_node(self, client, what: str, timeout: float, node_name: str, topic: str,
+                  transient: tuple[str, ...] = (), prepare: Callable[[], object] | None = None
+                  ) -> tuple[Trigger.Response, object]:
+        """``call`` that survives the node's restart: when a new instance of ``node_name``
+        appears on ``topic`` (its publisher) during the call, or the node's instances are all
+        gone, the call is sent again once the service is back, for up to ``restart_timeout`` s.
+        A failure answered by a just restarted instance, or one starting with a ``transient``
+        message, is also tried again within that time; any other failure is returned.
+        ``prepare()`` runs before each attempt; returns (the response, what prepare returned).
+        """
+        known = self._instances(topic, node_name)
+        until = None                                    # restart deadline, once one happened
+        fresh_failures = 0
+        while True:
+            if self.abort.is_set():
+                raise JobError('aborted')
+            wait = self.restart_timeout if until is not None else min(timeout, 30.0)
+            if not client.wait_for_service(timeout_sec=wait):
+                raise JobError(f'{what} is not available (is its node running?)')
+            before = self._instances(topic, node_name)
+            prepared = prepare() if prepare is not None else None
+            done = threading.Event()
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda _f, d=done: d.set())
+            end, lost = time.monotonic() + timeout, ''
+            while not done.wait(0.2):
+                now_ids = self._instances(topic, node_name)
+                if now_ids - before:
+                    lost = f'{node_name} restarted during the call'
+                elif before and not now_ids:
+                    lost = f'{node_name} left the graph during the call'
+                if lost or time.monotonic() > end or self.abort.is_set():
+                    break
+            if not done.is_set():
+                future.cancel()
+                if self.abort.is_set():
+                    raise JobError('aborted')
+                if not lost:
+                    raise JobError(f'{what} did not answer within {timeout:g} s')
+            res = future.result() if done.is_set() else None
+            fresh = bool(known and self._instances(topic, node_name) - known)
+            if res is not None and fresh and not res.success:
+                fresh_failures += 1
+                fresh = fresh_failures <= 2             # then it is a real refusal
+            if res is not None and (res.success or not (
+                    fresh or res.message.startswith(transient))):
+                return res, prepared
+            until = until if until is not None else time.monotonic() + self.restart_timeout
+            why = lost or f'{"a restarted " if fresh else ""}{node_name} answered ' \
+                          f'{res.message!r}'
+            if time.monotonic() > until:
+                raise JobError(f'{what}: {why}; not back within {self.restart_timeout:g} s')
+            self.node.get_logger().warn(f'{what}: {why}: calling again')
+            self._settle(client, topic, node_name, until)
+
+    def _settle(self, client, topic: str, node_name: str, until: float) -> None:
+        """Wait until every instance of the node on ``topic`` also offers the service (the
+        new one is matched), and a little more."""
+        service = client.service_name
+        while time.monotonic() < until and not self.abort.is_set():
+            n = len(self._instances(topic, node_name))
+            if n and self.node.count_services(service) >= n:
+                break
+            time.sleep(0.2)
+        time.sleep(1.0)
+
+    def wait_driver(self) -> bool:
+        """After the driver's loss: True once ``driver/status`` arrives again (within
+        ``restart_timeout`` s)."""
+        with self.cond:
+            n = self.driver_status.count
+        try:
+            self.driver_status.wait_after(n, self.restart_timeout, 'driver/status')
+        except JobError:
+            return False
+        time.sleep(1.0)              # its joint states reach the generator
+        return True
+
     def execute(self, doc: dict, request_id: str) -> dict:
         """Send a trajectory request until it is acknowledged, then wait for its final result
-        (re-sent when the trajectory generator restarted meanwhile)."""
+        (re-sent when the trajectory generator restarted meanwhile: a new instance of it
+        appeared, or it had none; and while it has no plan yet, for ``restart_timeout`` s)."""
         doc = {'schema': REQUEST_SCHEMA, 'version': 1, 'request_id': request_id, **doc}
         text = String(data=json.dumps(doc))
         deadline = time.monotonic() + self.request_timeout
         sent_at, acked = 0.0, False
+        gens = self._instances('trajectory/execute', 'trajectory_generator', True)
+        no_plan_until = None
         while True:
             if self.abort.is_set():
                 raise JobError('aborted')
             now = time.monotonic()
             n_gen = self.pub_execute.get_subscription_count()
+            ids = self._instances('trajectory/execute', 'trajectory_generator', True)
+            if ids - gens:                     # a restarted generator: it needs the request
+                self.node.get_logger().warn(f'request {request_id}: the trajectory generator '
+                                            f'restarted: sending it again')
+                with self.cond:
+                    self.results.pop(request_id, None)
+                acked, sent_at = False, now
+            gens = ids
             if n_gen == 0:
                 acked = False                  # the generator is gone: re-send when it's back
             elif not acked and now - sent_at > 2.0:
@@ -141,11 +252,17 @@ class DdsCell:
                 sent_at = now
             with self.cond:
                 res = self.results.get(request_id)
+                reason = str(res.get('reason', '')) if res is not None else ''
                 if res is not None and res.get('outcome') == 'accepted':
                     acked = True
-                elif res is not None and str(res.get('reason', '')).startswith('busy with'):
+                elif res is not None and reason.startswith('busy with'):
                     self.results.pop(request_id)     # an earlier request still runs: wait
                     acked = False
+                elif (res is not None and reason.startswith('no plan yet')
+                      and (no_plan_until is None or now < no_plan_until)):
+                    self.results.pop(request_id)     # a restarted generator: the plan comes
+                    acked = False                    # (latched) soon
+                    no_plan_until = no_plan_until or now + self.restart_timeout
                 elif res is not None:
                     return self.results.pop(request_id)
                 if now > deadline:
@@ -154,13 +271,25 @@ class DdsCell:
                 self.cond.wait(0.1)
 
     # ------------------------------------------------------------------ JobCell
-    def park(self, request_id: str) -> list[dict]:
-        return self.execute({'action': 'park'}, request_id).get('commands', [])
+    def park(self, request_id: str, view: int = 0) -> list[dict]:
+        return self._commands(self.execute({'action': 'park', 'view': view}, request_id),
+                              'park')
+
+    @staticmethod
+    def _commands(res: dict, kind: str) -> list[dict]:
+        """A request's command records; a failure without any as one record (its reason)."""
+        cmds = res.get('commands', [])
+        if res.get('outcome') != 'succeeded' and not cmds:
+            cmds = [{'kind': kind, 'outcome': res.get('outcome'),
+                     'reason': res.get('reason', '')}]
+        return cmds
 
     def observe(self) -> Seen:
-        with self.cond:
-            n = self.patches.count, self.perf.count, self.pose.count
-        res = self.call(self.observe_client, 'perception/observe', self.service_timeout)
+        def counts():
+            with self.cond:
+                return self.patches.count, self.perf.count, self.pose.count
+        res, n = self.call_node(self.observe_client, 'perception/observe', self.service_timeout,
+                                'perception', 'part/pose', prepare=counts)
         if not res.success:
             raise JobError(res.message)
         patches = self.patches.wait_after(n[0], 10.0, 'stain/patches after observe')
@@ -170,19 +299,34 @@ class DdsCell:
         stained = f['passes'] > 0
         values = cv.values_from_diagnostic(perf)
         area = float(np.asarray(f['area'], float)[stained].sum())
+        self._seen_ids = np.sort(np.asarray(f['triangle_id'], np.int64)[stained])
         return Seen(int(stained.sum()), area, float(values.get('C_p', values.get('c_p', 0.0))),
                     cv.matrix_from_pose(pose.pose).tolist(), res.message)
 
     def plan(self, executed: list[int]) -> PlanSummary:
-        with self.cond:
-            n = self.setups.count, self.assign.count, self.planner_status.count
+        def counts():
+            with self.cond:
+                return self.setups.count, self.assign.count, self.planner_status.count
         t0 = time.monotonic()
-        res = self.call(self.plan_client, 'setup_planner/plan', self.request_timeout)
-        if not res.success:
-            raise JobError(res.message)
-        self.setups.wait_after(n[0], 10.0, 'plan/setups after plan')
-        assign = self.assign.wait_after(n[1], 10.0, 'plan/assignment after plan')
-        f = cv.fields_from_pointcloud2(assign, ['triangle_id', 'setup_index', 'passes'])
+        until = t0 + self.restart_timeout
+        while True:
+            # 'no stain map yet': a restarted planner whose (latched) stain map is on its way
+            res, n = self.call_node(self.plan_client, 'setup_planner/plan',
+                                    self.request_timeout, 'setup_planner',
+                                    'setup_planner/status', ('no stain map yet',), counts)
+            if not res.success:
+                raise JobError(res.message)
+            self.setups.wait_after(n[0], 10.0, 'plan/setups after plan')
+            assign = self.assign.wait_after(n[1], 10.0, 'plan/assignment after plan')
+            f = cv.fields_from_pointcloud2(assign, ['triangle_id', 'setup_index', 'passes'])
+            ids = np.sort(np.asarray(f['triangle_id'], np.int64))
+            if (self._seen_ids is None or np.array_equal(ids, self._seen_ids)
+                    or time.monotonic() > until):
+                break
+            self.node.get_logger().warn(      # it planned an earlier stain map: plan again
+                f'setup_planner planned {ids.size} triangles, the last observation saw '
+                f'{self._seen_ids.size}: its stain map is not the latest yet; planning again')
+            time.sleep(1.0)
         k, passes = np.asarray(f['setup_index']), np.asarray(f['passes'])
         n_setups = int(k.max()) + 1 if k.size and k.max() >= 0 else 0
         status = {}
@@ -247,6 +391,10 @@ class CellManager(Node):
         self.declare_parameter('time_budget', 0.0, d(
             description='s: start no pass after this (0 = none)',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)]))
+        self.declare_parameter('views', 0, d(
+            description='observation views per observation (0: the part\'s parts.yaml '
+                        'observation_views, default 1)',
+            integer_range=[IntegerRange(from_value=0, to_value=20, step=1)]))
         self.declare_parameter('job_folder', 'report/job', d(
             description='the job state (state.json) goes here after every step',
             read_only=True))
@@ -256,6 +404,10 @@ class CellManager(Node):
             description='start (or resume) the job as soon as the node is up', read_only=True))
         self.declare_parameter('record_ground_truth', True, d(
             description='evaluation only: record ground_truth/stain beside each observation'))
+        self.declare_parameter('restart_timeout', 60.0, d(
+            description='s to wait for a node that died under a call (perception, '
+                        'setup_planner, the driver) to come back before the job stops',
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=3600.0)]))
         group = ReentrantCallbackGroup()
         self.cell = DdsCell(self, group)
         self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
@@ -301,11 +453,19 @@ class CellManager(Node):
                                   or not self.get_parameter('resume').value):
             self.store.path.unlink()
             saved = None
+        views = self.get_parameter('views').value
+        if views == 0:
+            try:
+                views = part_views(self.get_parameter('part').value or demo_part_name(),
+                                   load_config('cell.yaml'))
+            except (ConfigError, ValueError) as exc:
+                return False, str(exc)
         settings = JobSettings(self.get_parameter('part').value,
                                self.get_parameter('rounds').value,
                                self.get_parameter('stop_area_cm2').value * 1e-4,
-                               self.get_parameter('time_budget').value)
+                               self.get_parameter('time_budget').value, views)
         self.cell.abort.clear()
+        self.cell.restart_timeout = float(self.get_parameter('restart_timeout').value)
         self.sequencer = JobSequencer(self.cell, settings, self.store, on_status=self.status,
                                       evaluate=self._evaluate,
                                       log=lambda s: self.get_logger().info(s))

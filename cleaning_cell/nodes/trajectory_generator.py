@@ -77,8 +77,8 @@ from cleaning_cell.core.pass_planner import (
 from cleaning_cell.core.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.transforms import invert, rotation_angle
-from cleaning_cell.inprocess import make_free_motions
-from cleaning_cell.nodes.driver_client import DriverArms
+from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
+from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
 from cleaning_cell.qos import COMMAND, LATCHED
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
@@ -87,7 +87,7 @@ RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
 SCHEMA_VERSION = 1
 #: request actions and the integer fields (with their minimum) each needs
 ACTIONS = {'pass': (('setup_index', 0), ('pass', 1)), 'present': (('setup_index', 0),),
-           'park': ()}
+           'park': (('view', 0),)}
 
 
 class TrajectoryGenerator(Node):
@@ -133,6 +133,7 @@ class TrajectoryGenerator(Node):
         self.executor_ = PassExecutor(self.arms, self.planner, self.motions,
                                       holder_speed=self.holder_speed,
                                       cancelled=self._cancel.is_set)
+        self.views = observation_views(self.cell)
         self.pub_result = self.create_publisher(String, 'trajectory/result', COMMAND)
         self.pub_markers = self.create_publisher(MarkerArray, 'trajectory/markers', LATCHED)
         self.create_subscription(PoseArray, 'plan/setups', self.on_setups, LATCHED)
@@ -319,6 +320,10 @@ class TrajectoryGenerator(Node):
                     self._reply(req, 'refused', f'busy with request {self._busy!r}')
                 return
             action = req.get('action', 'pass')
+            if action == 'park' and not 0 <= int(req.get('view', 0)) < len(self.views):
+                self._reply(req, 'refused', f'view {req.get("view")} outside the '
+                                            f'{len(self.views)} observation views of cell.yaml')
+                return
             if action == 'pass':
                 problem = self._check_pass(req)
                 if problem:
@@ -351,7 +356,9 @@ class TrajectoryGenerator(Node):
         commands: list[dict] = []
         try:
             if action == 'park':
-                commands = [c.as_dict() for c in self.executor_.park()]
+                view = int(req.get('view', 0))
+                commands = [c.as_dict() for c in self.executor_.park(
+                    holder_view=self.views[view])]
                 outcome = 'succeeded' if all(c['outcome'] == 'succeeded' for c in commands) \
                     else 'aborted'
                 reason = '; '.join(c['reason'] for c in commands if c['reason'])
@@ -373,6 +380,8 @@ class TrajectoryGenerator(Node):
                         out = self.executor_.run(plan, self._process())
                         commands += [c.as_dict() for c in out.commands]
                         outcome, reason = out.outcome, out.reason
+        except DriverLostError as exc:      # no joint states: the driver is gone
+            outcome, reason = 'aborted', str(exc)
         except Exception as exc:  # a bug must not kill the node: report it
             self.get_logger().error(f'request {req.get("request_id")!r}: {exc!r}')
             outcome, reason = 'aborted', f'internal error: {exc!r}'
@@ -399,8 +408,10 @@ class TrajectoryGenerator(Node):
         (as observed), never the plan's nominal pose nor any ground truth."""
         with self._lock:
             sp = self.patches[k]
-        T_world_part = self.holder.fk_world(self.arms.joint_positions('holder')) @ self.grasp
+        q_holder = self.arms.joint_positions('holder')
+        T_world_part = self.holder.fk_world(q_holder) @ self.grasp
         self.planner.process = self._process()
+        self.planner.contact_valid = contact_check(self.motions, q_holder)
         plan = self.planner.plan_pass(T_world_part, sp.pass_patches(i), i, k,
                                       q_start=self.arms.joint_positions('cleaner'), holder=None)
         with self._lock:

@@ -103,16 +103,35 @@ class MotionSettings:
 
 def solve_tcp_ik(robot: RobotModel, T_world_tcp: ArrayLike, q_seed: ArrayLike,
                  pos_tol: float = 5e-4, ang_tol: float = math.radians(0.5),
-                 max_iterations: int = 200, damping: float = 1e-4, step: float = 1.0
-                 ) -> tuple[NDArray[np.float64], bool]:
+                 max_iterations: int = 200, damping: float = 1e-4, step: float = 1.0,
+                 axis_only: bool = False) -> tuple[NDArray[np.float64], bool]:
     """Damped least-squares IK of the robot's TCP frame to T_world_tcp (4, 4) from q_seed (7,),
-    staying inside the joint limits. Returns (q (7,) rad, converged)."""
+    staying inside the joint limits. ``axis_only``: position and tool axis (z) only, the roll
+    about the axis free (the round tool's contact: its roll does not matter, and a roll that
+    follows the sweep direction would wind the wrist to its limit). Returns (q (7,) rad,
+    converged)."""
     M_des = pin.SE3(invert(robot.T_world_base) @ np.asarray(T_world_tcp, float))
     model, data, fid = robot.model, robot.data, robot.tcp_id
     q = np.clip(np.asarray(q_seed, float), robot.lower, robot.upper)
     eye = np.eye(6)
+    z_des = M_des.rotation[:, 2]
     for _ in range(max_iterations):
         pin.framesForwardKinematics(model, data, q)
+        if axis_only:
+            M = data.oMf[fid]
+            z = M.rotation[:, 2]
+            e_p = M_des.translation - M.translation
+            e_r = np.cross(z, z_des)                          # base frame
+            ang = math.atan2(np.linalg.norm(e_r), float(z @ z_des))
+            if np.linalg.norm(e_p) < pos_tol and ang < ang_tol:
+                return q, True
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+            P = np.eye(3) - np.outer(z, z)                    # no roll about the tool axis
+            Jr = np.vstack([J[:3], P @ J[3:]])
+            err = np.concatenate([e_p, e_r])
+            v = Jr.T @ np.linalg.solve(Jr @ Jr.T + damping * eye, err)
+            q = np.clip(pin.integrate(model, q, v * step), robot.lower, robot.upper)
+            continue
         iMd = data.oMf[fid].actInv(M_des)
         err = pin.log6(iMd).vector
         if np.linalg.norm(err[:3]) < pos_tol and np.linalg.norm(err[3:]) < ang_tol:
@@ -399,7 +418,7 @@ def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
     for k, T in enumerate(P):
         q, ok = solve_tcp_ik(robot, T, seed, s.ik_position_tol, s.ik_orientation_tol,
                              s.ik_max_iterations if k else 4 * s.ik_max_iterations,
-                             s.ik_damping)
+                             s.ik_damping, axis_only=True)
         if not ok and k == 0:
             q, ok = solve_tcp_ik_restarts(robot, T, [seed, robot.home], restarts=8,
                                           pos_tol=s.ik_position_tol,
@@ -473,17 +492,23 @@ def run_contact(runner: Runner, robot_ik: RobotModel, plan: ContactPlan, stain: 
     retract = make_transform((0.0, 0.0, -s.approach_distance))
     q_now = world.joint_positions('cleaner')
     tcp_now = world.tcp_pose()
+    pre = plan.poses[0] @ retract
     if np.linalg.norm(tcp_now[:3, 3] - plan.poses[0][:3, 3]) > s.contact_start_tolerance:
-        q_pre, ok = solve_tcp_ik(robot_ik, plan.poses[0] @ retract, plan.q[0],
-                                 s.ik_position_tol, s.ik_orientation_tol, s.ik_max_iterations,
-                                 s.ik_damping)
-        if not ok:
-            return result('refused', 'no IK solution for the approach pose above pose 0')
-        d1 = retime_for_limits(q_now, q_pre, vmax, s.free_speed_scale)
-        reason, _ = runner.follow('cleaner', np.array([0.0, d1]), np.vstack([q_now, q_pre]),
-                                  stop)
-        if reason:
-            return result('aborted', f'approach: {reason}')
+        at_pre = (np.linalg.norm(tcp_now[:3, 3] - pre[:3, 3]) <= s.contact_start_tolerance
+                  and tcp_now[:3, 2] @ pre[:3, 2] >= math.cos(s.ik_orientation_tol * 4))
+        if at_pre:          # the commander brought the tool above pose 0: straight in from here
+            q_pre = q_now
+        else:
+            q_pre, ok = solve_tcp_ik(robot_ik, pre, plan.q[0], s.ik_position_tol,
+                                     s.ik_orientation_tol, s.ik_max_iterations, s.ik_damping,
+                                     axis_only=True)
+            if not ok:
+                return result('refused', 'no IK solution for the approach pose above pose 0')
+            d1 = retime_for_limits(q_now, q_pre, vmax, s.free_speed_scale)
+            reason, _ = runner.follow('cleaner', np.array([0.0, d1]), np.vstack([q_now, q_pre]),
+                                      stop)
+            if reason:
+                return result('aborted', f'approach: {reason}')
         d2 = max(s.approach_distance / s.approach_speed, 0.1)
         reason, _ = runner.follow('cleaner', np.array([0.0, d2]), np.vstack([q_pre, plan.q[0]]),
                                   stop, tool_face_allowed=True)
@@ -574,7 +599,8 @@ def run_contact(runner: Runner, robot_ik: RobotModel, plan: ContactPlan, stain: 
     # retract straight back along the tool axis
     q_end = world.joint_positions('cleaner')
     q_up, ok = solve_tcp_ik(robot_ik, plan.poses[-1] @ retract, q_end, s.ik_position_tol,
-                            s.ik_orientation_tol, s.ik_max_iterations, s.ik_damping)
+                            s.ik_orientation_tol, s.ik_max_iterations, s.ik_damping,
+                            axis_only=True)
     if ok:
         d = max(s.approach_distance / s.approach_speed, 0.1)
         reason, _ = runner.follow('cleaner', np.array([0.0, d]), np.vstack([q_end, q_up]), stop,

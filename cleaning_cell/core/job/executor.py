@@ -23,6 +23,9 @@ from cleaning_cell.core.transforms import invert
 
 #: rad kept inside the joint limits by the lifts into and out of contact
 LIFT_MARGIN = float(np.radians(1.0))
+#: how a command result the driver's loss ended starts: the pass stops there (nothing else is
+#: tried on a driver that is gone; the coordinator runs the pass again when it is back)
+DRIVER_LOST = 'driver lost'
 COMMANDS = {'holder': 'holder/joint_trajectory', 'cleaner': 'cleaner/joint_trajectory',
             'contact': 'cleaner/contact_path'}
 
@@ -61,7 +64,8 @@ class CommandRecord:
 @dataclass
 class PassOutcome:
     """What executing one pass did: outcome 'succeeded' (every motion succeeded) | 'partial'
-    (some motion failed and was recovered from) | 'aborted' (stopped on request)."""
+    (some motion failed and was recovered from) | 'aborted' (stopped on request, stuck, or
+    the driver lost: reason ``driver lost: ...``)."""
 
     setup_index: int
     pass_number: int
@@ -200,17 +204,27 @@ class PassExecutor:
             return True
         home = self.free_move('cleaner', 'recovery', self.homes['cleaner'], log,
                               tool_contact_first=0.05)
-        return home.ok
+        if home.ok or home.outcome == 'aborted':
+            return home.ok
+        # the planner sees no clear start (the arm touches something): straight home, which the
+        # driver accepts while the contact clears and stops if it deepens
+        q = np.vstack([self.arms.joint_positions('cleaner'), self.homes['cleaner']])
+        t = time_path(q, None, np.inf, self.joint_speed['cleaner'] * 0.5, min_dt=0.5)
+        return self._send_free('cleaner', 'recovery', q, t, log).ok
 
     # ------------------------------------------------------------------ public
-    def park(self, log: list | None = None) -> list[CommandRecord]:
-        """Both arms to their observation configurations (the cleaner first, clear of the
-        part; then the holder)."""
+    def park(self, log: list | None = None, holder_view: NDArray | None = None
+             ) -> list[CommandRecord]:
+        """Both arms to their observation configurations: the cleaner home first (clear of the
+        part), then the holder to ``holder_view`` (7,) (default its home)."""
         log = [] if log is None else log
+        targets = {'cleaner': self.homes['cleaner'],
+                   'holder': self.homes['holder'] if holder_view is None
+                   else np.asarray(holder_view, float)}
         for arm in ('cleaner', 'holder'):
             q_now = self.arms.joint_positions(arm)
-            if np.abs(q_now - self.homes[arm]).max() > 1e-3:
-                self.free_move(arm, 'park', self.homes[arm], log)
+            if np.abs(q_now - targets[arm]).max() > 1e-3:
+                self.free_move(arm, 'park', targets[arm], log)
         return log
 
     def present(self, q_holder: NDArray, log: list | None = None,
@@ -259,7 +273,7 @@ class PassExecutor:
             lead = None
             if not res.ok:
                 lost = True
-                if 'stopped by' in res.reason:
+                if 'stopped by' in res.reason or res.reason.startswith(DRIVER_LOST):
                     aborted = res.reason
                     break
                 if res.outcome == 'aborted' and not self.recover(log):
@@ -275,7 +289,7 @@ class PassExecutor:
             after_contact = True
             lost = not res.ok
             if lost:
-                if 'stopped by' in res.reason:
+                if 'stopped by' in res.reason or res.reason.startswith(DRIVER_LOST):
                     aborted = res.reason
                     break
                 if res.outcome == 'aborted' and not self.recover(log):

@@ -25,6 +25,13 @@ from typing import Protocol
 
 STATE_SCHEMA = 'cleaning_cell/job_state'
 STATE_VERSION = 1
+#: how often one step is run again after the driver was lost under it
+DRIVER_RETRIES = 3
+
+
+def driver_lost(result: dict) -> bool:
+    """A pass or command result the driver's loss (a crash, a restart) interrupted."""
+    return result.get('outcome') == 'aborted' and 'driver lost' in str(result.get('reason', ''))
 
 
 @dataclass
@@ -64,12 +71,14 @@ class JobError(RuntimeError):
 class JobCell(Protocol):
     """What the sequencer drives. Every method blocks until its step is done."""
 
-    def park(self, request_id: str) -> list[dict]:
-        """Both arms to their observation poses; the commands' records. ``request_id``: the
-        same id for the same step of the same job (a re-sent step is not done twice)."""
+    def park(self, request_id: str, view: int = 0) -> list[dict]:
+        """Both arms to their observation poses (the holder to observation view ``view``); the
+        commands' records. ``request_id``: the same id for the same step of the same job (a
+        re-sent step is not done twice)."""
 
     def observe(self) -> Seen:
-        """Capture, localise, segment. Raises JobError when the observation is refused."""
+        """Capture, localise, segment, fuse with the earlier views. Raises JobError when the
+        observation is refused."""
 
     def plan(self, executed: list[int]) -> PlanSummary:
         """Plan setups for what the last observation saw (``executed``: setups of this job
@@ -81,6 +90,9 @@ class JobCell(Protocol):
     def run_pass(self, setup_index: int, pass_number: int, request_id: str) -> dict:
         """Plan and execute pass ``pass_number`` of a setup; a PassOutcome.as_dict()."""
 
+    # optional: wait_driver(self) -> bool: block until the driver is back after its loss
+    # (False: it did not come back in time); a cell without it is taken as always back
+
 
 @dataclass
 class JobSettings:
@@ -91,12 +103,15 @@ class JobSettings:
         rounds: observe-plan-clean rounds before the final observation.
         stop_area_m2: stop when the stained area seen is at most this.
         time_budget_s: stop starting new passes after this many seconds (0 = none).
+        views: observation views per observation (the holder shows the part to the camera in
+            each; perception fuses them).
     """
 
     part: str = ''
     rounds: int = 3
     stop_area_m2: float = 0.0
     time_budget_s: float = 0.0
+    views: int = 1
 
 
 class JobStore:
@@ -140,7 +155,7 @@ def new_state(settings: JobSettings) -> dict:
             'phase': 'observe', 'round': 0, 'finished': False, 'end_reason': '',
             'observations': [], 'plans': [], 'passes': [], 'commands': [], 'todo': [],
             'current_setup': None, 'executed_setups': [], 'elapsed_s': 0.0, 'restarts': 0,
-            'events': []}
+            'events': [], 'interrupted': []}
 
 
 @dataclass
@@ -205,18 +220,26 @@ class JobSequencer:
     # ------------------------------------------------------------------ steps
     def _observe(self, resume: bool = False) -> None:
         st = self.state
-        self._status('parking')
-        rid = f'{st["job_id"]}-o{len(st["observations"])}-park'
-        st['commands'] += [dict(c, round=st['round'], step='park')
-                           for c in self.cell.park(rid)]
-        self._status('observing')
-        try:
-            seen = self.cell.observe()
-        except JobError as exc:
-            self._finish(f'observation refused: {exc}', ok=False)
-            return
-        rec = asdict(seen)
-        rec.update(round=st['round'], elapsed_s=self._elapsed(), resumed=resume)
+        n_obs = len(st['observations'])
+        views = []
+        for v in range(max(1, self.settings.views)):
+            self._status('parking')
+            got = self._retried(lambda r, v=v: {'commands': self.cell.park(r, v)},
+                                f'{st["job_id"]}-o{n_obs}-park{v}', f'park view {v}', 'parking')
+            if got is None:
+                return
+            st['commands'] += [dict(c, round=st['round'], step=f'park view {v}')
+                               for c in got['commands']]
+            self._status('observing')
+            try:
+                seen = self.cell.observe()
+            except JobError as exc:
+                self._finish(f'observation refused (view {v}): {exc}', ok=False)
+                return
+            views.append({'view': v, 'n_stained': seen.n_stained, 'c_p': seen.c_p,
+                          'message': seen.message})
+        rec = asdict(seen)            # the last view's: the stain map fused over all views
+        rec.update(round=st['round'], elapsed_s=self._elapsed(), resumed=resume, views=views)
         if self.evaluate is not None:
             rec['evaluation'] = self.evaluate()
         st['observations'].append(rec)
@@ -273,7 +296,12 @@ class JobSequencer:
                 return
             if st['current_setup'] != k:
                 self._status('presenting', k, i)
-                cmds = self.cell.present(k, f'{st["job_id"]}-r{st["round"]}-present{k}')
+                got = self._retried(lambda r, k=k: {'commands': self.cell.present(k, r)},
+                                    f'{st["job_id"]}-r{st["round"]}-present{k}', f'present {k}',
+                                    'presenting', k, i)
+                if got is None:
+                    return
+                cmds = got['commands']
                 st['commands'] += [dict(c, round=st['round'], step=f'present {k}')
                                    for c in cmds]
                 bad = [c for c in cmds if c.get('outcome') != 'succeeded']
@@ -287,7 +315,11 @@ class JobSequencer:
                 st['executed_setups'].append(k)
                 self._save()
             self._status('cleaning', k, i)
-            out = self.cell.run_pass(k, i, f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}')
+            out = self._retried(lambda r, k=k, i=i: self.cell.run_pass(k, i, r),
+                                f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}',
+                                f'setup {k + 1} pass {i}', 'cleaning', k, i)
+            if out is None:
+                return
             out = dict(out, round=st['round'], elapsed_s=self._elapsed())
             st['passes'].append(out)
             st['todo'].pop(0)
@@ -301,6 +333,38 @@ class JobSequencer:
         st['round'] += 1
         st['phase'] = 'observe'
         self._save()
+
+    def _retried(self, step: Callable[[str], dict], base: str, what: str, phase: str,
+                 k: int | None = None, i: int | None = None) -> dict | None:
+        """``step(request_id)``, run again (request id ``<base>-retry<n>``) once the driver is
+        back when the driver's loss interrupted it; each interrupted attempt goes to
+        ``state['interrupted']`` (a pass's never to ``state['passes']``), so the step is done
+        exactly once, also by a coordinator resumed in the middle of the retries. None: the
+        driver did not come back (the job is finished then)."""
+        st = self.state
+        cut = st.setdefault('interrupted', [])
+        while True:
+            n = sum(1 for c in cut if c.get('base') == base)
+            rid = base if n == 0 else f'{base}-retry{n}'
+            out = step(rid)
+            lost = ([c for c in out['commands'] if driver_lost(c)] if 'outcome' not in out
+                    else [out] if driver_lost(out) else [])
+            if not lost:
+                return out
+            rec = {k2: v for k2, v in out.items() if k2 != 'commands'}
+            cut.append(dict(rec, step=what, round=st['round'], base=base, request_id=rid,
+                            reason=str(lost[0].get('reason', '')), elapsed_s=self._elapsed(),
+                            commands=out.get('commands', [])))
+            self._event(f'{what}: interrupted ({lost[0].get("reason")}); run again when the '
+                        f'driver is back')
+            self._save()
+            self._status('waiting for the driver', k, i)
+            wait = getattr(self.cell, 'wait_driver', None)
+            if n + 1 > DRIVER_RETRIES or (wait is not None and not wait()):
+                self._finish(f'{what}: the driver was lost and did not come back '
+                             f'({n + 1} attempts)', ok=False)
+                return None
+            self._status(phase, k, i)
 
     # ------------------------------------------------------------------ helpers
     def _elapsed(self) -> float:
