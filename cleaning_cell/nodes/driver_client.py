@@ -3,8 +3,11 @@
 Commands go out as ``<arm>/joint_trajectory`` and ``cleaner/contact_path`` with a unique header
 stamp (the command id); each call blocks (in the caller's thread, never the executor's) until
 the matching ``driver/result``. A command without a result within factor x expected duration +
-margin is stopped through ``driver/stop`` and reported aborted. The process parameters are set
-on the driver (``<driver>/set_parameters``) before a contact path when they changed.
+margin is stopped through ``driver/stop`` and reported aborted. The driver's loss (no joint
+states for ``loss_timeout`` s, or its node left the graph) while a command waits is reported at
+once: aborted, reason ``driver lost: ...``. The process parameters are set on the driver
+(``<driver>/set_parameters``) before a contact path when they changed (again after a loss: a
+restarted driver starts with its defaults).
 """
 from __future__ import annotations
 
@@ -28,6 +31,10 @@ from cleaning_cell.core.oscillation import driver_parameters
 from cleaning_cell.qos import COMMAND, SENSOR
 
 
+class DriverLostError(TimeoutError):
+    """The driver is gone (no joint states, or its node left the graph); ``driver lost: ...``."""
+
+
 def _float(value: str | None) -> float:
     try:
         return float(value) if value is not None else 0.0
@@ -44,14 +51,19 @@ class DriverArms:
         driver_node: the node holding the ``process.*`` parameters.
         timeout_factor, timeout_margin: a command fails without a result after factor x its
             expected duration + margin seconds.
+        loss_timeout: s without a joint state after which the driver is taken as lost.
     """
 
     def __init__(self, node: Node, prefixes: dict[str, str], driver_node: str = 'sim_driver',
-                 timeout_factor: float = 3.0, timeout_margin: float = 30.0):
+                 timeout_factor: float = 3.0, timeout_margin: float = 30.0,
+                 loss_timeout: float = 0.5):
         self.node = node
         self.prefixes = dict(prefixes)
         self.driver_node = driver_node
         self.timeout_factor, self.timeout_margin = timeout_factor, timeout_margin
+        self.loss_timeout = loss_timeout
+        self._last_state = 0.0                        # monotonic s of the latest joint state
+        self._graph_checked = 0.0
         self._cond = threading.Condition()
         self._q: dict[str, np.ndarray | None] = {a: None for a in ARMS}
         self._seq = {a: 0 for a in ARMS}              # joint states received per arm
@@ -78,6 +90,7 @@ class DriverArms:
             with self._cond:
                 self._q[arm] = np.array([pos[names.index(n)] for n in want])
                 self._seq[arm] += 1
+                self._last_state = time.monotonic()
                 self._cond.notify_all()
 
     def _on_result(self, msg: DiagnosticStatus) -> None:
@@ -88,16 +101,30 @@ class DriverArms:
                 self._results[cid] = values
                 self._cond.notify_all()
 
+    def lost(self) -> str:
+        """'' while the driver is there; else why it is taken as lost (``driver lost: ...``):
+        no joint state for ``loss_timeout`` s (once one came), or its node left the graph."""
+        now = time.monotonic()
+        if self._last_state and now - self._last_state > self.loss_timeout:
+            return (f'driver lost: no joint states for {now - self._last_state:.1f} s '
+                    f'(loss_timeout {self.loss_timeout:g} s)')
+        if now - self._graph_checked > 0.5:            # the graph: at most twice a second
+            self._graph_checked = now
+            if self.driver_node not in self.node.get_node_names():
+                return f'driver lost: node {self.driver_node!r} left the graph'
+        return ''
+
     # ------------------------------------------------------------------ Arms port
     def joint_positions(self, arm: str, timeout: float = 5.0) -> np.ndarray:
-        """(7,) rad: the latest joint state, received after the last command's result."""
+        """(7,) rad: the latest joint state, received after the last command's result.
+        Raises DriverLostError (a TimeoutError) when none comes within ``timeout``."""
         deadline = time.monotonic() + timeout
         with self._cond:
             while self._q[arm] is None or self._seq[arm] <= self._fresh_after[arm]:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise TimeoutError(f'no {arm}/joint_states with joints '
-                                       f'{self.prefixes[arm]}1..7 within {timeout:g} s')
+                    raise DriverLostError(f'driver lost: no {arm}/joint_states with joints '
+                                     f'{self.prefixes[arm]}1..7 within {timeout:g} s')
                 self._cond.wait(left)
             return self._q[arm].copy()
 
@@ -125,6 +152,10 @@ class DriverArms:
             return CommandResult('aborted', f'the driver on {topic} is not available within '
                                             f'{self.timeout_margin:g} s')
         cid = cv.stamp_id(stamp)
+        lost = self.lost()
+        if lost:
+            self._process_sent = None
+            return CommandResult('aborted', f'{lost}; {topic} {cid} not sent')
         pub.publish(msg)
         timeout = self.timeout_factor * expected + self.timeout_margin
         deadline = time.monotonic() + timeout
@@ -134,9 +165,22 @@ class DriverArms:
                 if left <= 0 or self.cancelled.is_set():
                     break
                 self._cond.wait(min(left, 0.1))
+                if cid not in self._results:
+                    self._cond.release()            # the graph query outside the lock
+                    try:
+                        lost = self.lost()
+                    finally:
+                        self._cond.acquire()
+                    if lost:
+                        break
             values = self._results.pop(cid, None)
             for a in ARMS:          # positions read from now on are measured after the result
                 self._fresh_after[a] = self._seq[a]
+        if values is None and lost:
+            self._process_sent = None                   # a restarted driver has its defaults
+            stopped = self.stop(timeout=0.5)            # in case it is only slow
+            return CommandResult('aborted', f'{lost}; {topic} {cid} had no result; '
+                                            f'driver/stop: {stopped}')
         if values is None:
             why = ('cancelled' if self.cancelled.is_set()
                    else f'no driver/result for {topic} {cid} within {timeout:.1f} s')
