@@ -74,14 +74,19 @@ def part_views(part: str, cell: Config) -> int:
     return n
 
 
+#: m kept between the cleaning arm in contact and everything but the part under the tool face
+#: (the sim's convex hulls touch a little earlier than the collision model's)
+CONTACT_MARGIN = 0.002
+
+
 def contact_check(motions, q_holder: NDArray):
     """A contact-configuration check for the pass planner from the free-motion planner's
-    collision model (tool face on the part allowed, 0 margin), or None without one."""
+    collision model (tool face on the part allowed, ``CONTACT_MARGIN``), or None without one."""
     collision = getattr(motions, 'collision', None)
     if collision is None:
         return None
     q_h = np.asarray(q_holder, float).copy()
-    return lambda q: collision.is_valid(q_h, q, tool_contact=True, margin=0.0,
+    return lambda q: collision.is_valid(q_h, q, tool_contact=True, margin=CONTACT_MARGIN,
                                         moving='cleaner')
 
 

@@ -33,7 +33,27 @@ parts:
     max_face_area: 1.5e-4
     stain: {n_faces: 4400, n_blobs: 3, max_passes: 3, seed: 14}
 
-  demo_bowl:                         # the demo bowl with a 4 mm wall, 33.2k faces; 3 setups
+  demo_bowl:                         # the main job's demo: the 4 mm-wall shell, 20 spots
+    # The shell of demo_bowl_splatter (inside = demo_bowl_single's mesh, faces 0..15727) with a
+    # stain of 20 spots of ~50 triangles (1000 in all, 1..3 passes), inside and outside: the
+    # holder shows the part to the camera in 3 views (cell.yaml observation.views) and the
+    # planner needs 2 setups (the outside and the inside are not reached from one part pose).
+    # Larger spots, seeds 0..5 and 12/20/40 spots all plan to 2 setups; only a fine splatter
+    # (demo_bowl_splatter) needs 3.
+    generator: demo_bowl_shell
+    observation_views: 3
+    params:
+      thickness: 0.004
+      semi_axes: [0.2021, 0.1555]
+      depth: 0.1394
+      skew: 0.15
+      tilt_deg: 5.0
+      tilt_azimuth_deg: 30.0
+      mean_face_area: 9.45e-6
+    max_face_area: 1.0e-5
+    stain: {n_faces: 1000, n_blobs: 20, max_passes: 3, seed: 0}
+
+  demo_bowl_splatter:                # the shell with a 300-spot splatter: 3 setups (slow to run)
     # A closed shell: the inside is exactly demo_bowl_single's mesh (faces 0..15727, same
     # indices), then the outside and the rim band (cleaning_cell.core.surfaces.demo_bowl_shell).
     # Why a shell: on the one-sheet bowl every inner triangle is reached from a single setup
@@ -44,7 +64,9 @@ parts:
     # three part poses (the cleaner reaches about half the outer wall per pose). The planner
     # with planner.yaml defaults plans 3 setups, 0 unreachable, for each of seeds 0..3 here;
     # larger spots (n_blobs 3..200) need only 1 or 2. test/test_demo_parts.py checks it.
-    # 454 of the 1000 triangles are inside; the camera's observation pose sees only those.
+    # 454 of the 1000 triangles are inside. Its spots (~3 triangles, ~3 px in the camera)
+    # are at the limit of what perception resolves (about 2 in 3 are found), and its passes
+    # are ~120 short segments each: the main job uses the 20-spot demo_bowl instead.
     generator: demo_bowl_shell
     observation_views: 3             # cell.yaml observation.views: the inside, then the outside
     params:

@@ -1,6 +1,6 @@
 """The built-in demo parts of config/parts.yaml: the multi-setup demo bowl (the main job's
-default), its single-setup variant and two more cell-sized parts, planned by the cell's setup
-planner with config/planner.yaml defaults (as cleaning_cell.job does)."""
+default), its 3-setup splatter and single-setup variants and two more cell-sized parts,
+planned by the cell's setup planner with config/planner.yaml defaults (as the job does)."""
 from __future__ import annotations
 
 import time
@@ -15,7 +15,8 @@ from cleaning_cell.core.setup_planning import SetupPlanner, part_from_stain
 from cleaning_cell.core.stain import generate_stain, stain_stats
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name
 
-MULTI, SINGLE, NEW = 'demo_bowl', 'demo_bowl_single', ('saddle_panel', 'elliptic_dome')
+MULTI, SPLATTER, SINGLE = 'demo_bowl', 'demo_bowl_splatter', 'demo_bowl_single'
+NEW = ('saddle_panel', 'elliptic_dome')
 
 
 @pytest.fixture(scope='module')
@@ -46,14 +47,25 @@ def test_multi_demo_stain_size_passes_and_seed(parts):
     p = get(parts, MULTI)
     st = load_config('parts.yaml').section(f'parts.{MULTI}.stain')
     assert (st.get('n_faces'), st.get('n_blobs'), st.get('max_passes'), st.get('seed')) == \
-        (1000, 300, 3, 3)
+        (1000, 20, 3, 0)
     stats = stain_stats(p.mesh, p.stain)
     assert stats['n_faces'] == 1000
     assert set(stats['faces_per_pass']) == {1, 2, 3}
-    assert stats['n_components'] >= 250                  # a splatter of spots, not blobs
     inner = build_part(SINGLE).mesh.n_faces
     stained = np.flatnonzero(p.stain)
-    assert 0.25 < (stained < inner).mean() < 0.75       # inside and outside
+    assert 0.2 < (stained < inner).mean() < 0.8         # inside and outside
+    assert_array_equal(generate_stain(p.mesh, 1000, 0, 20, 3), p.stain)   # its seed
+    assert load_config('parts.yaml').get_int(f'parts.{MULTI}.observation_views') == 3
+
+
+def test_splatter_stain_size_passes_and_seed(parts):
+    p = get(parts, SPLATTER)
+    st = load_config('parts.yaml').section(f'parts.{SPLATTER}.stain')
+    assert (st.get('n_faces'), st.get('n_blobs'), st.get('max_passes'), st.get('seed')) == \
+        (1000, 300, 3, 3)
+    stats = stain_stats(p.mesh, p.stain)
+    assert stats['n_faces'] == 1000
+    assert stats['n_components'] >= 250                  # a splatter of spots, not blobs
     again = generate_stain(p.mesh, 1000, 3, 300, 3)      # deterministic for its seed
     assert_array_equal(again, p.stain)
     assert (generate_stain(p.mesh, 1000, 4, 300, 3) != p.stain).any()
@@ -85,9 +97,10 @@ def test_new_parts_build_validate_and_fit_the_cell(parts, name):
 
 
 @pytest.mark.slow
-def test_multi_demo_needs_three_setups_the_holder_can_present(parts):
-    planner, result, seconds = plan(get(parts, MULTI))
-    assert result.n_setups >= 3, result.summary()
+@pytest.mark.parametrize('name,at_least', [(MULTI, 2), (SPLATTER, 3)])
+def test_shell_demos_need_several_setups_the_holder_can_present(parts, name, at_least):
+    planner, result, seconds = plan(get(parts, name))
+    assert result.n_setups >= at_least, result.summary()
     assert result.uncoverable.size == 0 and result.proved, result.summary()
     assert seconds < 60.0
     for pose in result.poses:

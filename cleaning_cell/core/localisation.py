@@ -390,10 +390,20 @@ def localise(cloud: ArrayLike, camera: CameraModel, model: PartModel,
             T = _keep_prior_spin(T, prior, model.symmetry)
             note = 'spin about the symmetry axis taken from the prior'
         elif model.symmetry is not None:
-            # ICP cannot tell a wrong spin about a near-symmetry axis: check it
+            # ICP cannot tell a wrong spin about a near-symmetry axis: check it. A better spin
+            # within the prior's stated accuracy is taken; one beyond it contradicts the prior
+            # (the holder's kinematics): the prior is trusted then, since from a near-symmetric
+            # side (a bowl's outside) the spin search can prefer a mirrored pose
             T_best = invert(_spin_search(np.asarray(scene.points), invert(T), model, params,
                                          fine=False, n_points=800))
-            moved_r = max(moved_r, np.degrees(rotation_angle(T_best[:3, :3], prior[:3, :3])))
+            r_best = np.degrees(rotation_angle(T_best[:3, :3], prior[:3, :3]))
+            if r_best > 1.5 * params.prior_max_rotation_deg and not _clearly_better(
+                    _quality(T_best, scene, obs, camera, model, params),
+                    _quality(T, scene, obs, camera, model, params)):
+                note = (f'a spin {r_best:.0f} deg from the prior fits as well (near symmetry): '
+                        f'kept the one near the prior')
+            else:
+                moved_r = max(moved_r, r_best)
         q = _quality(T, scene, obs, camera, model, params)
         timings['icp_from_prior'] = time.perf_counter() - t1
         # the estimate may differ from the prior by its error plus ours: allow 1.5x
@@ -431,6 +441,11 @@ def localise(cloud: ArrayLike, camera: CameraModel, model: PartModel,
             'part, or part of it is missing')
     return LocalisationResult(T, invert(camera.T_world_camera) @ T, fitness, rmse,
                               contradiction, used_prior, len(W), note, timings)
+
+
+def _clearly_better(q_a: tuple, q_b: tuple) -> bool:
+    """Pose quality (fitness, RMSE, contradiction) a fits the scene clearly better than b."""
+    return bool(q_a[0] > q_b[0] + 0.01 or q_a[1] < 0.9 * q_b[1] or q_a[2] < q_b[2] - 0.01)
 
 
 def _scene(cloud: ArrayLike, camera: CameraModel, model: PartModel,

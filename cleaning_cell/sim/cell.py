@@ -115,6 +115,15 @@ class SimCell:
         self.settings = MotionSettings.from_config(self.sim)
         self.robots: dict[str, RobotModel] = {a: load_robot(a, self.cell) for a in ARMS}
         self.runner = Runner(self.world, self.settings, guard=lambda: self.lock)
+        # the controller follows a contact path with the cell's own path IK (the settings the
+        # planner tracks paths with), so the arm's redundancy is resolved as planned
+        self.path_ik = None
+        if self.sim.get_str('contact.ik', 'path', choices=('path', 'pose')) == 'path':
+            from cleaning_cell.core.joint_path import PathIk  # noqa: PLC0415
+            from cleaning_cell.core.pass_planner import settings_from_config  # noqa: PLC0415
+
+            track = settings_from_config(load_config('trajectory.yaml'), self.cell).track
+            self.path_ik = PathIk(self.robots['cleaner'], track)
         self.camera = Camera.from_config(self.cell, self.sim)
         centroids, normals, self.face_areas = face_geometry(vertices, faces)
         self.abrasion = AbrasionModel(AbrasionConstants.from_config(
@@ -221,7 +230,7 @@ class SimCell:
             with self.lock:
                 plan = plan_contact(self.robots['cleaner'], self.world, self.surface, times,
                                     poses, process, self.world.joint_positions('cleaner'),
-                                    a.velocity, self.settings)
+                                    a.velocity, self.settings, self.path_ik)
         except RefusedError as exc:
             return MotionResult('refused', str(exc))
         res = run_contact(self.runner, self.robots['cleaner'], plan, self.stain,

@@ -14,6 +14,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
+from cleaning_cell.core.joint_path import PathIk
 from cleaning_cell.core.robots import RobotModel
 from cleaning_cell.core.transforms import invert, make_transform
 from cleaning_cell.sim.abrasion import AbrasionModel, ProcessParams, StainState
@@ -369,10 +370,12 @@ class ContactPlan:
 
 def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
                  times: ArrayLike, poses: ArrayLike, process: ProcessParams,
-                 q_now: NDArray[np.float64], vmax: NDArray[np.float64], s: MotionSettings
-                 ) -> ContactPlan:
+                 q_now: NDArray[np.float64], vmax: NDArray[np.float64], s: MotionSettings,
+                 path_ik: PathIk | None = None) -> ContactPlan:
     """Validate a contact path against the part, the force limit, IK and velocity limits;
-    raises RefusedError naming the first problem."""
+    raises RefusedError naming the first problem. ``path_ik``: the cell's path IK (the one the
+    planner follows paths with, core/joint_path.py) — the controller then resolves the arm's
+    redundancy along the path as the planner did; without it, pose-by-pose DLS IK."""
     t = np.asarray(times, float).reshape(-1)
     P = np.asarray(poses, float)
     if P.ndim != 3 or P.shape[1:] != (4, 4) or len(P) != len(t):
@@ -406,13 +409,33 @@ def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
         k = int(off[0])
         raise RefusedError(f'contact path pose {k} is off the part: {dist[k] * 1000:.1f} mm '
                              f'from its surface (tolerance {s.surface_tolerance * 1000:.1f} mm)')
-    cos_tilt = np.abs(np.einsum('ki,ki->k', P[:, :3, 2], normals))
+    # the faces under the tool: on a thin wall or at an edge the closest face can be another
+    # side of the part than the one the tool sits square to
+    cos_near = surface.best_alignment(P[:, :3, 3], P[:, :3, 2], s.surface_tolerance)
+    cos_tilt = np.maximum(np.abs(np.einsum('ki,ki->k', P[:, :3, 2], normals)), cos_near)
     tilted = np.flatnonzero(cos_tilt < math.cos(s.max_tilt))
     if tilted.size:
         k = int(tilted[0])
         tilt = math.degrees(math.acos(min(1.0, cos_tilt[k])))
         raise RefusedError(f'contact path pose {k}: tool axis {tilt:.1f} deg from the '
                              f'surface normal (limit {math.degrees(s.max_tilt):.1f} deg)')
+    if path_ik is not None:
+        Q = _track_contact(path_ik, robot, P, q_now)
+    else:
+        Q = _solve_contact(robot, P, q_now, s)
+    names = world.arms['cleaner'].joint_names
+    check_velocities(t, Q, vmax, s.velocity_tolerance, names, what='contact path segment')
+    R_base = robot.T_world_base[:3, :3]
+    jp = np.zeros((len(P), 7, 3))
+    for k, q in enumerate(Q):
+        Jv = R_base @ robot.jacobian(q)[:3]
+        jp[k] = np.linalg.pinv(Jv, rcond=1e-3)
+    return ContactPlan(t, P, Q, jp, process)
+
+
+def _solve_contact(robot: RobotModel, P: NDArray, q_now: NDArray, s: MotionSettings) -> NDArray:
+    """(K, 7) joints of the contact poses P (K, 4, 4), pose by pose from q_now (DLS, the tool's
+    roll free). Raises RefusedError."""
     Q = np.zeros((len(P), 7))
     seed = q_now
     for k, T in enumerate(P):
@@ -430,14 +453,23 @@ def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
                                  f'(no IK solution within the joint limits)')
         Q[k] = q
         seed = q
-    names = world.arms['cleaner'].joint_names
-    check_velocities(t, Q, vmax, s.velocity_tolerance, names, what='contact path segment')
-    R_base = robot.T_world_base[:3, :3]
-    jp = np.zeros((len(P), 7, 3))
-    for k, q in enumerate(Q):
-        Jv = R_base @ robot.jacobian(q)[:3]
-        jp[k] = np.linalg.pinv(Jv, rcond=1e-3)
-    return ContactPlan(t, P, Q, jp, process)
+    return Q
+
+
+def _track_contact(path_ik: PathIk, robot: RobotModel, P: NDArray, q_now: NDArray) -> NDArray:
+    """(K, 7) joints of the contact poses P (K, 4, 4) by the cell's path IK from q_now.
+    Raises RefusedError at the first pose it cannot follow."""
+    track = path_ik.track(invert(robot.T_world_base) @ P, q_now, random_restarts=False)
+    bad = np.flatnonzero(~track.ok)
+    if bad.size:
+        raise RefusedError(f'contact path pose {int(bad[0])} is out of reach of the cleaner '
+                           f'(no IK solution within the joint limits)')
+    jump = np.flatnonzero(track.new_branch[1:])
+    if jump.size:
+        raise RefusedError(f'contact path pose {int(jump[0]) + 1}: the arm would change its IK '
+                           f'branch (a joint jump) in contact')
+    return track.q
+
 
 
 class SurfaceQuery:
@@ -452,6 +484,13 @@ class SurfaceQuery:
                                   np.asarray(faces, np.uint32))
         self._o3d = o3d
         self._pose = part_pose
+        from scipy.spatial import cKDTree  # noqa: PLC0415
+
+        V, F = np.asarray(vertices, float), np.asarray(faces, np.int64)
+        a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        n = np.cross(b - a, c - a)
+        self._normals = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        self._tree = cKDTree((a + b + c) / 3.0)
 
     def closest(self, points_world: ArrayLike) -> tuple[NDArray, NDArray]:
         """(distance (N,) m, unit face normal (N, 3) world) of the closest surface point."""
@@ -463,6 +502,21 @@ class SurfaceQuery:
         pts = ans['points'].numpy().astype(float)
         n = ans['primitive_normals'].numpy().astype(float) @ T[:3, :3].T
         return np.linalg.norm(pts - Pp, axis=1), n
+
+    def best_alignment(self, points_world: ArrayLike, axes_world: ArrayLike, radius: float
+                       ) -> NDArray[np.float64]:
+        """(N,) the largest |cos| between each axis (N, 3) world and the normals of the faces
+        whose centroid lies within ``radius`` m of its point (N, 3) world (0 where none): at an
+        edge or on a thin wall the tool sits square to the face under it even when another
+        face is the closest."""
+        T = self._pose()
+        Pp = (np.asarray(points_world, float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+        Ap = np.asarray(axes_world, float).reshape(-1, 3) @ T[:3, :3]
+        out = np.zeros(len(Pp))
+        for k, ids in enumerate(self._tree.query_ball_point(Pp, radius)):
+            if ids:
+                out[k] = float(np.abs(self._normals[ids] @ Ap[k]).max())
+        return out
 
     def cast(self, origin_part: ArrayLike, direction_part: ArrayLike, length: float
              ) -> float | None:

@@ -143,7 +143,10 @@ class PassExecutor:
     # ------------------------------------------------------------------ building blocks
     def _send_free(self, arm: str, kind: str, q: NDArray, times: NDArray, log: list,
                    method: str = 'straight', planning_time: float = 0.0) -> CommandResult:
-        """Send the joint path q (K, 7) (q[0] = where the arm stands) timed ``times`` (K,)."""
+        """Send the joint path q (K, 7) (q[0] = where the arm stands) timed ``times`` (K,);
+        a path that goes nowhere sends nothing."""
+        if len(q) < 2 or np.abs(np.asarray(q[1:]) - q[0]).max() < 1e-6:
+            return CommandResult('succeeded', 'already there')
         res = self.arms.move_joints(arm, np.asarray(times[1:], float), np.asarray(q[1:], float))
         log.append(CommandRecord(kind, COMMANDS[arm], res.outcome, res.reason, res.duration,
                                  res.peak_force, method, planning_time))
@@ -197,20 +200,40 @@ class PassExecutor:
         return self._send_free('cleaner', 'escape', Q, t, log)
 
     def recover(self, log: list) -> bool:
-        """After a failed motion: back out, then a planned move home. False: the arm is stuck
-        (neither worked)."""
-        res = self.escape(log)
-        if res.ok:
+        """After a motion that started and failed: back out along the tool axis, else rise in
+        world z, else a planned move home, else straight home (the driver accepts a motion that
+        starts in contact while the contact clears, and stops it if it deepens). False: the arm
+        is stuck (none of them worked)."""
+        if self.escape(log).ok:
+            return True
+        if self._lift_world(log).ok:
             return True
         home = self.free_move('cleaner', 'recovery', self.homes['cleaner'], log,
                               tool_contact_first=0.05)
-        if home.ok or home.outcome == 'aborted':
-            return home.ok
-        # the planner sees no clear start (the arm touches something): straight home, which the
-        # driver accepts while the contact clears and stops if it deepens
+        if home.ok:
+            return True
         q = np.vstack([self.arms.joint_positions('cleaner'), self.homes['cleaner']])
         t = time_path(q, None, np.inf, self.joint_speed['cleaner'] * 0.5, min_dt=0.5)
         return self._send_free('cleaner', 'recovery', q, t, log).ok
+
+    def _lift_world(self, log: list, height: float = 0.05) -> CommandResult:
+        """Raise the tool ``height`` m in world z, orientation kept (out of a table or arm
+        contact below the wrist)."""
+        p = self.planner
+        q_now = self.arms.joint_positions('cleaner')
+        T = p.cleaner.fk_world(q_now)
+        T[2, 3] += height
+        q_up, perr, aerr, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, q_now,
+                                                   iterations=200)
+        if not (ok or (perr < 2e-3 and aerr < np.radians(2.0))):
+            log.append(CommandRecord('recovery', COMMANDS['cleaner'], 'refused',
+                                     'no IK solution for rising in world z'))
+            return CommandResult('refused', 'no IK for the rise')
+        Q = np.vstack([q_now, q_up])
+        t = time_path(Q, np.vstack([T[:3, 3] - [0, 0, height], T[:3, 3]]),
+                      self.planner.settings.approach_speed, self.joint_speed['cleaner'],
+                      min_dt=0.1)
+        return self._send_free('cleaner', 'recovery', Q, t, log)
 
     # ------------------------------------------------------------------ public
     def park(self, log: list | None = None, holder_view: NDArray | None = None
