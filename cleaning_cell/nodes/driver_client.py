@@ -5,7 +5,8 @@ stamp (the command id); each call blocks (in the caller's thread, never the exec
 the matching ``driver/result``. A command without a result within factor x expected duration +
 margin is stopped through ``driver/stop`` and reported aborted. The driver's loss (no joint
 states for ``loss_timeout`` s, or its node left the graph) while a command waits is reported at
-once: aborted, reason ``driver lost: ...``. The process parameters are set on the driver
+once (a driver whose states are only late is told apart by asking it for a parameter):
+aborted, reason ``driver lost: ...``. The process parameters are set on the driver
 (``<driver>/set_parameters``) before a contact path when they changed (again after a loss: a
 restarted driver starts with its defaults).
 """
@@ -16,9 +17,9 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Path
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -64,6 +65,7 @@ class DriverArms:
         self.loss_timeout = loss_timeout
         self._last_state = 0.0                        # monotonic s of the latest joint state
         self._graph_checked = 0.0
+        self._in_graph = False                        # the driver's node was seen in the graph
         self._cond = threading.Condition()
         self._q: dict[str, np.ndarray | None] = {a: None for a in ARMS}
         self._seq = {a: 0 for a in ARMS}              # joint states received per arm
@@ -78,8 +80,12 @@ class DriverArms:
             node.create_subscription(JointState, f'{arm}/joint_states',
                                      lambda m, a=arm: self._on_joint_state(a, m), SENSOR)
         node.create_subscription(DiagnosticStatus, 'driver/result', self._on_result, COMMAND)
+        self._busy_seen = (0.0, False)    # (monotonic s, a motion runs or is queued): the
+        # latest driver/status
+        node.create_subscription(DiagnosticArray, 'driver/status', self._on_status, SENSOR)
         self.stop_client = node.create_client(Trigger, 'driver/stop')
         self.param_client = node.create_client(SetParameters, f'{driver_node}/set_parameters')
+        self.probe_client = node.create_client(GetParameters, f'{driver_node}/get_parameters')
         self.cancelled = threading.Event()
 
     # ------------------------------------------------------------------ inputs
@@ -93,6 +99,30 @@ class DriverArms:
                 self._last_state = time.monotonic()
                 self._cond.notify_all()
 
+    def _on_status(self, msg: DiagnosticArray) -> None:
+        busy = False
+        for st in msg.status:
+            values = cv.values_from_diagnostic(st)
+            busy |= (str(values.get('active', '')).lower() == 'true'
+                     or _float(values.get('queued')) > 0)
+        with self._cond:
+            self._busy_seen = (time.monotonic(), busy)
+            self._cond.notify_all()
+
+    def wait_idle(self, timeout: float = 120.0) -> str:
+        """Wait while ``driver/status`` (when the driver publishes one) says a motion runs or
+        is queued: one a restarted client's predecessor sent. '' or what is still running."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                t, busy = self._busy_seen
+                if not busy or time.monotonic() - t > 2.0:      # idle, or no status (lately)
+                    return ''
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return f'the driver is still busy after {timeout:g} s'
+                self._cond.wait(min(left, 0.2))
+
     def _on_result(self, msg: DiagnosticStatus) -> None:
         values = cv.values_from_diagnostic(msg)
         cid = values.get('command_id')
@@ -103,16 +133,37 @@ class DriverArms:
 
     def lost(self) -> str:
         """'' while the driver is there; else why it is taken as lost (``driver lost: ...``):
-        no joint state for ``loss_timeout`` s (once one came), or its node left the graph."""
+        no joint state for ``loss_timeout`` s (once one came) and no answer to a parameter
+        request, or its node left the graph (once it was seen there)."""
         now = time.monotonic()
         if self._last_state and now - self._last_state > self.loss_timeout:
+            if self._answers():               # alive, only late (a loaded machine): go on
+                self._last_state = time.monotonic()
+                return ''
             return (f'driver lost: no joint states for {now - self._last_state:.1f} s '
-                    f'(loss_timeout {self.loss_timeout:g} s)')
+                    f'(loss_timeout {self.loss_timeout:g} s) and no answer from '
+                    f'{self.driver_node}')
         if now - self._graph_checked > 0.5:            # the graph: at most twice a second
             self._graph_checked = now
-            if self.driver_node not in self.node.get_node_names():
+            there = self.driver_node in self.node.get_node_names()
+            if self._in_graph and not there:
+                self._in_graph = False
                 return f'driver lost: node {self.driver_node!r} left the graph'
+            self._in_graph = there
         return ''
+
+    def _answers(self, timeout: float = 0.8) -> bool:
+        """The driver's process answers a parameter request within ``timeout`` s (a killed
+        driver's services still look ready until its DDS lease ends, but nothing answers)."""
+        if not self.probe_client.service_is_ready():
+            return False
+        done = threading.Event()
+        future = self.probe_client.call_async(GetParameters.Request(names=['realtime']))
+        future.add_done_callback(lambda _f: done.set())
+        if done.wait(timeout):
+            return True
+        self.probe_client.remove_pending_request(future)
+        return False
 
     # ------------------------------------------------------------------ Arms port
     def joint_positions(self, arm: str, timeout: float = 5.0) -> np.ndarray:
@@ -178,9 +229,7 @@ class DriverArms:
                 self._fresh_after[a] = self._seq[a]
         if values is None and lost:
             self._process_sent = None                   # a restarted driver has its defaults
-            stopped = self.stop(timeout=0.5)            # in case it is only slow
-            return CommandResult('aborted', f'{lost}; {topic} {cid} had no result; '
-                                            f'driver/stop: {stopped}')
+            return CommandResult('aborted', f'{lost}; {topic} {cid} had no result')
         if values is None:
             why = ('cancelled' if self.cancelled.is_set()
                    else f'no driver/result for {topic} {cid} within {timeout:.1f} s')

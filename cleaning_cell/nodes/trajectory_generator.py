@@ -122,6 +122,7 @@ class TrajectoryGenerator(Node):
         self._busy: str | None = None                   # request id running
         self._done: dict[str, str] = {}                 # request id -> its result document
         self._cancel = threading.Event()
+        self._started = False                           # a request has run since start-up
 
         driver = self.get_parameter('driver_node').value
         self.arms = DriverArms(self, self.prefix, driver,
@@ -354,7 +355,18 @@ class TrajectoryGenerator(Node):
         plan = None
         holder_moved = False
         commands: list[dict] = []
+        first: list = []            # a restarted generator's move home before its first pass
         try:
+            if not self._started:       # a predecessor's command may still run: let it end,
+                self._started = True    # then start a pass from home, as every pass does
+                still = self.arms.wait_idle()
+                if still:
+                    self.get_logger().warn(still)
+                home = self.executor_.homes['cleaner']
+                if (action == 'pass' and np.abs(self.arms.joint_positions('cleaner')
+                                                - home).max() > 1e-3):
+                    self.executor_.free_move('cleaner', 'park', home, first,
+                                             tool_contact_first=self.executor_._lift)
             if action == 'park':
                 view = int(req.get('view', 0))
                 commands = [c.as_dict() for c in self.executor_.park(
@@ -385,6 +397,7 @@ class TrajectoryGenerator(Node):
         except Exception as exc:  # a bug must not kill the node: report it
             self.get_logger().error(f'request {req.get("request_id")!r}: {exc!r}')
             outcome, reason = 'aborted', f'internal error: {exc!r}'
+        commands = [c.as_dict() for c in first] + commands
         self._reply(req, outcome, reason, plan, commands, holder_moved, time.monotonic() - t0,
                     final=True)
 
