@@ -90,19 +90,15 @@ def contact_check(motions, q_holder: NDArray):
                                         moving='cleaner')
 
 
-def make_free_motions(cell: Config, mesh, grasp: NDArray, speeds: dict):
-    """The collision-checked free-motion planner when core/motion is available (pinocchio +
-    coal + OMPL), else straight unchecked moves."""
-    from cleaning_cell.core.job.executor import StraightMotions  # noqa: PLC0415
+def make_free_motions(cell: Config, mesh, grasp: NDArray):
+    """The collision-checked free-motion planner of the cell (pinocchio + coal collision
+    model, OMPL): what every executor of the job plans its free moves with."""
+    from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
+    from cleaning_cell.core.motion.free_motion import (  # noqa: PLC0415
+        FreeMotionPlanner,
+        FreeMotionSettings,
+    )
 
-    try:
-        from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
-        from cleaning_cell.core.motion.free_motion import (  # noqa: PLC0415
-            FreeMotionPlanner,
-            FreeMotionSettings,
-        )
-    except ImportError:
-        return StraightMotions(speeds)
     collision = CellCollision.from_config(cell, mesh.vertices, mesh.faces, grasp)
     return FreeMotionPlanner(collision, FreeMotionSettings.from_config(cell))
 
@@ -140,9 +136,7 @@ class InProcessCell:
         self.passes_planner = PassPlanner(mesh, self.cleaner, settings, self.process,
                                           self.holder, self.grasp)
         holder_speed = arm_velocity_limits(self.cell_cfg, 'holder') * settings.velocity_scale
-        self.motions = make_free_motions(self.cell_cfg, mesh, self.grasp,
-                                         {'cleaner': settings.joint_speed,
-                                          'holder': holder_speed})
+        self.motions = make_free_motions(self.cell_cfg, mesh, self.grasp)
         self.arms = SimArms(sim)
         self.executor = PassExecutor(self.arms, self.passes_planner, self.motions,
                                      holder_speed=holder_speed)

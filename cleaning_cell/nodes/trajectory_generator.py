@@ -128,9 +128,7 @@ class TrajectoryGenerator(Node):
         self.arms = DriverArms(self, self.prefix, driver,
                                self.get_parameter('timeout_factor').value,
                                self.get_parameter('timeout_margin').value)
-        self.motions = make_free_motions(self.cell, self.mesh, self.grasp,
-                                         {'cleaner': self.settings.joint_speed,
-                                          'holder': self.holder_speed})
+        self.motions = make_free_motions(self.cell, self.mesh, self.grasp)
         self.executor_ = PassExecutor(self.arms, self.planner, self.motions,
                                       holder_speed=self.holder_speed,
                                       cancelled=self._cancel.is_set)
