@@ -435,6 +435,7 @@ def test_driver_killed_with_a_command_in_flight_is_reported_within_2_s():
         t_kill = time.monotonic()
         probe.wait(final, 10, 'the final result after the driver was killed')
         latency = time.monotonic() - t_kill
+        print(f'driver SIGKILL -> final result {latency:.2f} s: {final()[-1]["reason"][:120]}')
         res = final()[-1]
         assert res['outcome'] == 'aborted', res
         assert res['reason'].startswith('driver lost'), res['reason']
