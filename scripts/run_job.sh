@@ -28,6 +28,7 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 mkdir -p "$out/logs"
 rm -rf "$out/job"
+mkdir -p "$out/job"
 export ROS_LOG_DIR="$(cd "$out/logs" && pwd)"
 export PYTHONUNBUFFERED=1
 echo "run_job: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, logs in $out/logs"

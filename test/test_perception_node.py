@@ -236,9 +236,12 @@ def test_observe_against_the_sim_driver():
                        ('ground_truth/part_pose', PoseStamped)):
         node.create_subscription(typ, topic, lambda m, t=topic: got.__setitem__(t, m), LATCHED)
     observe = node.create_client(Trigger, 'perception/observe')
+    # the single-sheet bowl: its whole stain is in the first view (the shell demo needs its
+    # three observation views for that)
+    part = ['-p', 'part:=demo_bowl_single']
     driver = NodeProcess('cleaning_cell.nodes.sim_driver',
-                         ['--ros-args', *ns, '-p', 'camera_rate:=0.0']).start()
-    perception = NodeProcess('cleaning_cell.nodes.perception', ['--ros-args', *ns]).start()
+                         ['--ros-args', *ns, '-p', 'camera_rate:=0.0', *part]).start()
+    perception = NodeProcess('cleaning_cell.nodes.perception', ['--ros-args', *ns, *part]).start()
     try:
         spin = lambda: rclpy.spin_once(node, timeout_sec=0.05)  # noqa: E731
         wait_for(lambda: observe.service_is_ready() or not perception.alive(), 120,

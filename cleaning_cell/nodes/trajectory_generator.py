@@ -85,9 +85,11 @@ from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_pr
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
 SCHEMA_VERSION = 1
-#: request actions and the integer fields (with their minimum) each needs
+#: request actions and the integer fields (with their minimum) each needs; OPTIONAL fields
+#: may be left out (park: view 0, the holder's home)
 ACTIONS = {'pass': (('setup_index', 0), ('pass', 1)), 'present': (('setup_index', 0),),
            'park': (('view', 0),)}
+OPTIONAL = {'view'}
 
 
 class TrajectoryGenerator(Node):
@@ -526,6 +528,8 @@ def _check_request(req: dict) -> str:
     if action not in ACTIONS:
         return f'action {action!r}: expected one of {list(ACTIONS)}'
     for key, lo in ACTIONS[action]:
+        if key in OPTIONAL and key not in req:
+            continue
         v = req.get(key)
         if isinstance(v, bool) or not isinstance(v, int):
             return f'{key} must be an integer, got {v!r}'
