@@ -419,9 +419,13 @@ def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
         tilt = math.degrees(math.acos(min(1.0, cos_tilt[k])))
         raise RefusedError(f'contact path pose {k}: tool axis {tilt:.1f} deg from the '
                              f'surface normal (limit {math.degrees(s.max_tilt):.1f} deg)')
+    Q = None
     if path_ik is not None:
-        Q = _track_contact(path_ik, robot, P, q_now)
-    else:
+        try:
+            Q = _track_contact(path_ik, robot, P, q_now)
+        except RefusedError:
+            Q = None         # the path IK lost the path from here: solve pose by pose instead
+    if Q is None:
         Q = _solve_contact(robot, P, q_now, s)
     names = world.arms['cleaner'].joint_names
     check_velocities(t, Q, vmax, s.velocity_tolerance, names, what='contact path segment')

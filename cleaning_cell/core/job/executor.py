@@ -282,12 +282,15 @@ class PassExecutor:
             if self.cancelled():
                 aborted = 'cancelled'
                 break
-            q_pre = self._pre_contact(m)
+            q_pre, first = self._pre_contact(m)
             if q_pre is None:
                 log.append(CommandRecord('approach', COMMANDS['cleaner'], 'refused',
                                          'no IK solution clearance above the segment start'))
                 lost = True
                 continue
+            if first:                                 # the segment starts a little later
+                m = replace(m, q=m.q[first:], times=m.times[first:] - m.times[first],
+                            T_world_tool=m.T_world_tool[first:])
             via = lead.q if (lead is not None and not lost) else None
             res = self.free_move('cleaner', lead.kind if lead is not None else 'approach',
                                  q_pre, log, via=self._via_to(via, q_pre),
@@ -303,7 +306,14 @@ class PassExecutor:
                     aborted = 'stuck: the arm could neither back out nor move home'
                     break
                 continue
-            res = self.arms.contact_path(m.times, m.T_world_tool, process)
+            n_keep = self._clear_retract(m)
+            if n_keep < 2:
+                log.append(CommandRecord('contact', COMMANDS['contact'], 'refused',
+                                         'no clear retract along the tool axis from the '
+                                         'segment end'))
+                lost = True
+                continue
+            res = self.arms.contact_path(m.times[:n_keep], m.T_world_tool[:n_keep], process)
             ct = float(res.values.get('contact_time', 0.0))
             contact_time += ct
             peak = max(peak, res.peak_force)
@@ -340,15 +350,39 @@ class PassExecutor:
         """m of travel a move right after a contact path may keep face contact (lift-off)."""
         return self.planner.settings.clearance + 0.01
 
-    def _pre_contact(self, m: Motion) -> NDArray | None:
-        """(7,) the cleaner ``clearance`` above the contact's first pose (where the driver's
-        contact command starts its straight approach), seeded from the planned contact joints."""
+    def _pre_contact(self, m: Motion, max_trim: float = 0.3) -> tuple[NDArray | None, int]:
+        """(q (7,), k): the cleaner ``clearance`` above the contact's pose k (where the driver's
+        contact command starts its straight approach), seeded from the planned contact joints;
+        k = 0 when the first pose allows it, else the first of the segment's first
+        ``max_trim`` poses that does ((None, 0): none)."""
         p = self.planner
-        T = m.T_world_tool[0].copy()
-        T[:3, 3] -= p.settings.clearance * T[:3, 2]
-        q, perr, aerr, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, m.q[0],
-                                                iterations=200)
-        return q if ok else None
+        for k in range(0, max(1, int(len(m.q) * max_trim)) + 1):
+            if k > len(m.q) - 2:
+                break
+            T = m.T_world_tool[k].copy()
+            T[:3, 3] -= p.settings.clearance * T[:3, 2]
+            q, _, _, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, m.q[k],
+                                              iterations=200 if k == 0 else 100)
+            if ok:
+                return q, k
+        return None, 0
+
+    def _clear_retract(self, m: Motion, max_trim: float = 0.3) -> int:
+        """How many of the segment's poses to send so that the driver's retract (``clearance``
+        back along the tool axis from the last one) is clear: all when it is, else the segment
+        shortened from its end by up to ``max_trim`` of its poses (0: none found)."""
+        p, s = self.planner, self.planner.settings
+        q_holder = self.arms.joint_positions('holder')
+        n = len(m.q)
+        for k in range(n, max(1, int(n * (1 - max_trim))) - 1, -1):
+            T = m.T_world_tool[k - 1].copy()
+            T[:3, 3] -= s.clearance * T[:3, 2]
+            q_up, _, _, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T,
+                                                 m.q[k - 1], iterations=100)
+            if ok and self.motions.path_valid('cleaner', np.vstack([m.q[k - 1], q_up]),
+                                              q_holder, self._lift)[0]:
+                return k
+        return 0
 
     def _via_to(self, via: NDArray | None, q_goal: NDArray) -> NDArray | None:
         """``via`` when it ends where the goal is (the planned lead-in reaches the pose above
