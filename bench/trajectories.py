@@ -1,6 +1,7 @@
 """Benchmark of trajectory generation (§VI): for the demo bowl's setup plan and the four synthetic
-surfaces, the time to generate all passes (one core), coverage, overlap, contact segments and
-repositioning time. Writes section 'trajectories' of BENCHMARKS.md.
+surfaces, the time to generate all passes (one core), planned coverage, overlap, contact segments
+and repositioning time (what the executed job removes: bench/execution.py). Writes section
+'trajectories' of BENCHMARKS.md.
 
     python bench/trajectories.py [--quick]
 
@@ -125,12 +126,13 @@ def main(argv: list[str] | None = None) -> int:
         mesh, setups, note = synthetic_case(name, cleaner)
         rows.append(run(name, mesh, setups, note, cleaner, max(1, repeats // 2)))
     for r in rows:
-        print(f"{r['part']:24s} {r['passes']} passes  {r['time']:6.2f} s  coverage min "
+        print(f"{r['part']:24s} {r['passes']} passes  {r['time']:6.2f} s  planned coverage min "
               f"{r['cov_min']:.4f}  overlap {r['overlap']:.2f}  segments {r['segments']}  "
               f"t_c {r['t_c']:.0f} s  t_r {r['t_r']:.0f} s  unreachable {r['unreachable']}")
-    header = ['part', 'setups', 'passes', 'patches', 'time, all passes (s)', 'coverage min',
-              'coverage (area-weighted)', 'overlap', 'contact segments', 'repositioning moves',
-              't_c (s)', 't_r (s)', 'unreachable patches']
+    header = ['part', 'setups', 'passes', 'patches', 'time, all passes (s)',
+              'planned coverage min', 'planned coverage (area-weighted)', 'overlap',
+              'contact segments', 'repositioning moves', 't_c (s)', 't_r (s)',
+              'unreachable patches']
     table = markdown_table(header, [[
         r['part'], r['setups'], r['passes'], r['patches'], f"{r['time']:.2f}",
         f"{r['cov_min']:.4f}", f"{r['cov_mean']:.4f}", f"{r['overlap']:.2f}", r['segments'],
@@ -141,14 +143,15 @@ def main(argv: list[str] | None = None) -> int:
         '## Trajectory generation (§VI)\n\n'
         f'`python bench/trajectories.py{" --quick" if args.quick else ""}`: every pass of every '
         'setup (raster, contact segments, cleaning-arm IK along them, touch-up, repositioning, '
-        'coverage), one core; time is the median of '
+        'planned coverage), one core; time is the median of '
         f'{repeats} runs for the bowl ({max(1, repeats // 2)} for the synthetic parts). '
-        'Coverage: share of each pass\'s target area whose triangle centroids come within the '
-        'tip radius of a contact path (min over passes, and area-weighted); overlap: target '
+        'Planned coverage: share of each pass\'s target area whose triangle centroids come '
+        'within the tip radius of a planned contact path (min over passes, and area-weighted; '
+        'what the executed job removes is in the Execution section); overlap: target '
         'area swept more than once / target area; t_c / t_r: contact / repositioning time '
         'summed over the passes (t_r includes the approach, the moves between segments, the '
         'retreat home and the lead-in/out of each contact). Target: all passes of the bowl\'s '
-        'plan in <= 5 s, coverage >= 0.99.\n\n'
+        'plan in <= 5 s, planned coverage >= 0.99.\n\n'
         f'{table}\n\n{notes}\n')
     write_section('trajectories', body)
     print(f'wrote section "trajectories" of BENCHMARKS.md ({machine()})')
