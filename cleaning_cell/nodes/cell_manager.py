@@ -51,6 +51,9 @@ from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import demo_part_name
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
+#: s between re-sends of a trajectory request not yet acknowledged (a request published while
+#: discovery still matches the generator's reader can be lost; a duplicate is answered, not run)
+RESEND_PERIOD = 0.5
 
 
 class Latest:
@@ -243,11 +246,11 @@ class DdsCell:
                                             f'restarted: sending it again')
                 with self.cond:
                     self.results.pop(request_id, None)
-                acked, sent_at = False, now
+                acked, sent_at = False, 0.0
             gens = ids
             if n_gen == 0:
                 acked = False                  # the generator is gone: re-send when it's back
-            elif not acked and now - sent_at > 2.0:
+            elif not acked and now - sent_at > RESEND_PERIOD:
                 self.pub_execute.publish(text)
                 sent_at = now
             with self.cond:
