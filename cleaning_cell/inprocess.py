@@ -27,12 +27,10 @@ class SimArms:
         return self.sim.joint_positions(arm)
 
     def move_joints(self, arm: str, times: NDArray, positions: NDArray) -> CommandResult:
-        r = self.sim.move_joints(arm, self.sim.joint_names(arm), times, positions)
-        return CommandResult(r.outcome, r.reason, r.duration, r.peak_force, dict(r.values))
+        return self.sim.move_joints(arm, self.sim.joint_names(arm), times, positions)
 
     def contact_path(self, times: NDArray, poses: NDArray, process: object) -> CommandResult:
-        r = self.sim.run_contact_path(times, poses, process)
-        return CommandResult(r.outcome, r.reason, r.duration, r.peak_force, dict(r.values))
+        return self.sim.run_contact_path(times, poses, process)
 
     def stop(self) -> str:
         return 'nothing to stop (in-process commands block)'

@@ -7,13 +7,14 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
+from cleaning_cell.core.job.ports import CommandResult
 from cleaning_cell.core.joint_path import PathIk
 from cleaning_cell.core.robots import RobotModel
 from cleaning_cell.core.transforms import invert, make_transform
@@ -28,20 +29,10 @@ class RefusedError(ValueError):
     """A command was refused before any motion; the message names the problem."""
 
 
-@dataclass
-class MotionResult:
-    """Outcome of one command: outcome 'succeeded' | 'refused' | 'aborted'; reason ('' on
-    success); duration (simulated s); peak_force (N); extra values for the result message."""
-
-    outcome: str
-    reason: str = ''
-    duration: float = 0.0
-    peak_force: float = 0.0
-    values: dict[str, object] = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome == 'succeeded'
+#: Outcome of one command: outcome 'succeeded' | 'refused' | 'aborted'; reason ('' on
+#: success); duration (simulated s); peak_force (N); extra values for the result message. The
+#: driver contract's result, as the job's executor sees it (core/job/ports.py).
+MotionResult = CommandResult
 
 
 @dataclass(frozen=True)

@@ -299,11 +299,8 @@ class PassExecutor:
             lead = None
             if not res.ok:
                 lost = True
-                if 'stopped by' in res.reason or res.reason.startswith(DRIVER_LOST):
-                    aborted = res.reason
-                    break
-                if res.outcome == 'aborted' and not self.recover(log):
-                    aborted = 'stuck: the arm could neither back out nor move home'
+                aborted = self._after_failure(res, log)
+                if aborted:
                     break
                 continue
             n_keep = self._clear_retract(m)
@@ -322,11 +319,8 @@ class PassExecutor:
             after_contact = True
             lost = not res.ok
             if lost:
-                if 'stopped by' in res.reason or res.reason.startswith(DRIVER_LOST):
-                    aborted = res.reason
-                    break
-                if res.outcome == 'aborted' and not self.recover(log):
-                    aborted = 'stuck: the arm could neither back out nor move home'
+                aborted = self._after_failure(res, log)
+                if aborted:
                     break
         if not aborted:
             via = lead.q if (lead is not None and not lost and lead.kind == 'retreat') else None
@@ -344,6 +338,15 @@ class PassExecutor:
         return PassOutcome(plan.setup_index, plan.pass_number, outcome, reason, log,
                            contact_time, peak, time.monotonic() - t0,
                            sum(c.planning_time for c in log))
+
+    def _after_failure(self, res: CommandResult, log: list) -> str:
+        """After a failed motion: '' to go on with the pass (recovered, or nothing moved), or
+        why the pass ends (stopped, the driver lost, the arm stuck)."""
+        if 'stopped by' in res.reason or res.reason.startswith(DRIVER_LOST):
+            return res.reason
+        if res.outcome == 'aborted' and not self.recover(log):
+            return 'stuck: the arm could neither back out nor move home'
+        return ''
 
     @property
     def _lift(self) -> float:
