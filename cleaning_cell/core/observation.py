@@ -5,7 +5,6 @@ node and the in-process job both call :class:`StainObserver`.
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 
@@ -20,6 +19,7 @@ from cleaning_cell.core.cleaning_performance import (
     stain_image_from_triangles,
     stained_area,
 )
+from cleaning_cell.core.files import atomic_write
 from cleaning_cell.core.localisation import (
     LocalisationParams,
     LocalisationResult,
@@ -196,17 +196,7 @@ class StainObserver:
                                    else np.zeros(0, np.int64)),
                 'palette_counts': (np.asarray(pal.counts, np.int64) if pal is not None
                                    else np.zeros(0, np.int64))}
-        fd, tmp = tempfile.mkstemp(prefix='.observer.', suffix='.npz', dir=folder)
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                np.savez(f, **data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, lambda f: np.savez(f, **data))
 
     def load_state(self, path: str, part: str = '') -> None:
         """Restore what :meth:`save_state` wrote. Raises ObserverStateError (naming the file)

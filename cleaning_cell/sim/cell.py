@@ -2,10 +2,8 @@
 call from several threads; what the sim_driver node and the tests use."""
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import os
-import tempfile
 import threading
 import zipfile
 from collections.abc import Sequence
@@ -15,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.core.files import atomic_write
 from cleaning_cell.core.robots import RobotModel, load_robot
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
 from cleaning_cell.sim.camera import Camera, Frame
@@ -254,24 +253,7 @@ class SimCell:
                      'q_cleaner': self.world.joint_positions('cleaner'),
                      'sim_time': np.float64(self.time)}
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp',
-                                   dir=path.parent)
-        try:
-            with os.fdopen(fd, 'wb') as f:
-                np.savez(f, **state)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-        with contextlib.suppress(OSError):       # the rename itself durable
-            dfd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
+        atomic_write(path, lambda f: np.savez(f, **state))
 
     def load_state(self, path: str | os.PathLike) -> dict[str, float]:
         """Restore a state written by :meth:`save_state`: thickness, joints, clock. Raises

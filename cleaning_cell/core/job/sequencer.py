@@ -14,14 +14,14 @@ here.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 import uuid
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol
+
+from cleaning_cell.core.files import atomic_write
 
 STATE_SCHEMA = 'cleaning_cell/job_state'
 STATE_VERSION = 1
@@ -137,16 +137,8 @@ class JobStore:
 
     def save(self, state: dict) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix='.state.', suffix='.json', dir=self.folder)
-        try:
-            with os.fdopen(fd, 'w') as f:
-                json.dump(state, f, indent=1, default=float)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        data = json.dumps(state, indent=1, default=float).encode()
+        atomic_write(self.path, lambda f: f.write(data))
 
 
 def new_state(settings: JobSettings) -> dict:
