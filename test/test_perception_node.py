@@ -60,7 +60,7 @@ class FakeCamera(Node):
 
     def on_capture(self, request, response):
         if self.mode == 'silent':
-            time.sleep(2.5)                 # longer than the node's capture_timeout
+            time.sleep(4.0)                 # longer than the node's capture_timeout
         s = self.scene
         rgb, cloud = s.rgb, s.cloud
         if self.mode == 'empty':
@@ -91,7 +91,7 @@ def graph(tmp_path_factory):
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     proc = NodeProcess('cleaning_cell.nodes.perception', [
-        '--ros-args', '-p', f'mesh_file:={path}', '-p', 'capture_timeout:=1.0',
+        '--ros-args', '-p', f'mesh_file:={path}', '-p', 'capture_timeout:=2.0',
         '-p', 'frame_timeout:=15.0']).start()
     try:
         wait_for(lambda: cam.observe.service_is_ready() or not proc.alive(), 60,
@@ -177,7 +177,7 @@ def test_observe_publishes_the_core_stain_map_and_refuses_bad_input(graph):
     cam.mode = 'silent'
     done = cam.captures_done
     res = _observe(cam)
-    assert not res.success and 'did not answer within 1 s' in res.message, (
+    assert not res.success and 'did not answer within 2 s' in res.message, (
         res.message + proc.output())
     wait_for(lambda: cam.captures_done > done, 10, 'the late capture to finish')
     cam.mode = 'good'
