@@ -4,19 +4,21 @@
 # venv's python otherwise), on an isolated domain; then job_client starts the job, shows its
 # progress from cell/status and writes the report (default report/report.md).
 #   bash scripts/run_job.sh [--part NAME] [--rounds N] [--out DIR] [--stop-area CM2]
+#                           [--timeout S]
 # Exit 0: the part came clean; 1: the job stopped before (reason on the last line); 2: a node
 # did not start or the graph broke.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
-part="" rounds=3 out=report stop_area=0.0
+part="" rounds=3 out=report stop_area=0.0 timeout=900
 while [ $# -gt 0 ]; do
   case "$1" in
     --part) part="$2"; shift 2 ;;
     --rounds) rounds="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --stop-area) stop_area="$2"; shift 2 ;;
-    -h|--help) sed -n 2,8p "$0"; exit 0 ;;
+    --timeout) timeout="$2"; shift 2 ;;
+    -h|--help) sed -n 2,9p "$0"; exit 0 ;;
     *) echo "run_job.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -47,6 +49,20 @@ stop_all() {
   local code=$?
   trap - EXIT INT TERM
   for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
+  # each node gets 15 s to stop on SIGINT; one that does not is named and killed
+  local t=0 alive
+  while [ "$t" -lt 150 ]; do
+    alive=0
+    for pid in "${pids[@]}"; do kill -0 "$pid" 2>/dev/null && alive=1; done
+    [ "$alive" = 0 ] && break
+    sleep 0.1; t=$((t + 1))
+  done
+  for i in "${!pids[@]}"; do
+    if kill -0 "${pids[$i]}" 2>/dev/null; then
+      echo "run_job: ${names[$i]} did not stop within 15 s of SIGINT: killed (log: $out/logs/${names[$i]}.log)" >&2
+      kill -KILL "${pids[$i]}" 2>/dev/null || true
+    fi
+  done
   for i in "${!pids[@]}"; do
     if ! wait "${pids[$i]}" 2>/dev/null; then
       local rc=$?
@@ -76,7 +92,7 @@ for i in "${!pids[@]}"; do
     exit 2
   fi
 done
-client_args=(--out "$out")
+client_args=(--out "$out" --timeout "$timeout")
 [ -n "$part" ] && client_args+=(--part "$part")
 set +e
 "$py" -m cleaning_cell.tools.job_client "${client_args[@]}"

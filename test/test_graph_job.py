@@ -16,7 +16,7 @@ def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
     out = tmp_path / 'report'
     env = dict(os.environ)
     res = subprocess.run(['bash', 'scripts/run_job.sh', '--part', 'demo_bowl_single',
-                          '--rounds', '3', '--out', str(out)], cwd=ROOT, env=env,
+                          '--rounds', '3', '--out', str(out), '--timeout', '400'], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=900)
     log = res.stdout + res.stderr
     assert res.returncode == 0, log[-4000:]

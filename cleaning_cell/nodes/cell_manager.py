@@ -19,18 +19,15 @@ beside each observation for the report; the sequencer never reads it.
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from collections.abc import Callable
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
@@ -47,6 +44,7 @@ from cleaning_cell.core.job.sequencer import (
     Seen,
 )
 from cleaning_cell.inprocess import part_views
+from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import demo_part_name
 
@@ -54,6 +52,7 @@ REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 #: s between re-sends of a trajectory request not yet acknowledged (a request published while
 #: discovery still matches the generator's reader can be lost; a duplicate is answered, not run)
 RESEND_PERIOD = 0.5
+QUERY_PERIOD = 5.0     # s between queries of an acknowledged request still running
 
 
 class Latest:
@@ -250,7 +249,10 @@ class DdsCell:
             gens = ids
             if n_gen == 0:
                 acked = False                  # the generator is gone: re-send when it's back
-            elif not acked and now - sent_at > RESEND_PERIOD:
+            elif ((not acked and now - sent_at > RESEND_PERIOD)
+                  or (acked and now - sent_at > QUERY_PERIOD)):
+                # unacknowledged: re-send; acknowledged: ask again now and then, a final result
+                # lost on the way is then published again (a known id is answered, not re-run)
                 self.pub_execute.publish(text)
                 sent_at = now
             with self.cond:
@@ -512,22 +514,9 @@ class CellManager(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CellManager()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        print(f'cell_manager: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
+    stderr, exit 2 (nodes/node_main.py)."""
+    run_node('cell_manager', CellManager, threads=4, args=args)
 
 
 if __name__ == '__main__':

@@ -4,12 +4,10 @@ the stain and publish the pose, the per-triangle stain map, C_p and a debug imag
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (
@@ -19,7 +17,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
@@ -31,6 +28,7 @@ from cleaning_cell.core.localisation import LocalisationError
 from cleaning_cell.core.mesh import MeshError, PartMesh
 from cleaning_cell.core.observation import ObserverStateError, StainObserver
 from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
+from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import node_part_mesh
 
@@ -320,26 +318,10 @@ class PerceptionNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = PerceptionNode()
-        except ConfigError as exc:
-            print(f'perception: {exc}', flush=True)
-            raise SystemExit(1) from None
-        except ObserverStateError as exc:      # one line naming the file
-            print(f'perception: {exc}', file=sys.stderr, flush=True)
-            raise SystemExit(2) from None
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
+    stderr, exit 2 (nodes/node_main.py)."""
+    run_node('perception', PerceptionNode, threads=3, startup_errors=(ObserverStateError,),
+             args=args)
 
 
 if __name__ == '__main__':

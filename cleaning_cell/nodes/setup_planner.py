@@ -16,7 +16,6 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, PoseArray, PoseStamped
 from rcl_interfaces.msg import (
@@ -26,7 +25,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
@@ -45,6 +43,7 @@ from cleaning_cell.core.setup_planning import (
     settings_from_config,
 )
 from cleaning_cell.core.setup_space import setup_space_from_config
+from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import LATCHED
 from cleaning_cell.tools.prepare_part import node_part_mesh
 
@@ -363,23 +362,9 @@ class SetupPlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SetupPlannerNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        if node is None:
-            rclpy.logging.get_logger('setup_planner').error(str(exc))
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
+    stderr, exit 2 (nodes/node_main.py)."""
+    run_node('setup_planner', SetupPlannerNode, threads=3, args=args)
 
 
 if __name__ == '__main__':

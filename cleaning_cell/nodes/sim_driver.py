@@ -5,14 +5,11 @@ from __future__ import annotations
 import itertools
 import os
 import queue
-import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Path
@@ -24,18 +21,16 @@ from rcl_interfaces.msg import (
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
-from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.mesh import MeshError
+from cleaning_cell.config import load_config
 from cleaning_cell.core.oscillation import process_from_config
+from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
 from cleaning_cell.sim.abrasion import (
     PATTERNS,
@@ -53,9 +48,6 @@ GROUND_TRUTH = 'ground_truth'   # namespace of the evaluation-only topics
 RATE_LIMITS = {'state_rate': (1.0, 1000.0), 'camera_rate': (0.0, 30.0)}   # Hz
 
 
-class StartupError(Exception):
-    """The driver cannot start as configured (a bad parameter, an unusable state file): one
-    line on stderr and exit code 2."""
 
 
 @dataclass
@@ -501,55 +493,10 @@ def _replace(settings, **changes):
     return replace(settings, **changes)
 
 
-def _drain(executor: MultiThreadedExecutor, timeout: float = 10.0) -> None:
-    """Wait for the callbacks still running in the executor's threads (rclpy 7.1's shutdown()
-    does not: a timer finishing after destroy_node would use a destroyed publisher)."""
-    deadline = time.monotonic() + timeout
-    for task in list(getattr(executor, '_futures', ())):
-        while not task.done() and time.monotonic() < deadline:
-            time.sleep(0.005)
-        if task.done() and task.exception() is not None:
-            print(f'sim_driver: a callback failed during shutdown: {task.exception()!r}',
-                  file=sys.stderr)
-
-
-def main(args=None) -> None:
-    """Run the driver until SIGINT or SIGTERM: then stop the motion, write the state file and
-    exit 0. A bad parameter or state file: one line on stderr, exit 2; a bad config or part:
-    exit 1."""
-    quit_ = threading.Event()
-
-    def on_signal(signum, frame) -> None:
-        quit_.set()
-    # our own handlers, not rclpy's: rclpy's shuts the context down at once, under the feet of
-    # the worker thread and the timers (publishing into an invalid context)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        node = SimDriver()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        while not quit_.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-        _drain(executor)
-        executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except StartupError as exc:
-        print(f'sim_driver: {exc}', file=sys.stderr)
-        code = 2
-    except (ConfigError, MeshError, ValueError) as exc:
-        print(f'sim_driver: {exc}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.shutdown()
-        rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+def main(args: list[str] | None = None) -> None:
+    """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
+    stderr, exit 2 (nodes/node_main.py)."""
+    run_node('sim_driver', SimDriver, threads=2, startup_errors=(StateFileError,), args=args)
 
 
 if __name__ == '__main__':

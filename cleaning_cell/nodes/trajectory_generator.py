@@ -39,7 +39,6 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Point, PoseArray, PoseStamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -47,7 +46,6 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
@@ -56,9 +54,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as cv
-from cleaning_cell.config import ConfigError, load_config
+from cleaning_cell.config import load_config
 from cleaning_cell.core.job.executor import PassExecutor
-from cleaning_cell.core.mesh import MeshError
 from cleaning_cell.core.oscillation import (
     CHOICES,
     LIMITS,
@@ -79,6 +76,7 @@ from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.transforms import invert, rotation_angle
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
+from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
@@ -554,23 +552,10 @@ def _plan_summary(plan: PassPlan) -> dict:
             'notes': list(plan.notes)}
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrajectoryGenerator()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, MeshError, ValueError) as exc:
-        if node is None:
-            print(f'trajectory_generator: {exc}', flush=True)
-            raise SystemExit(2) from None
-        raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> None:
+    """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
+    stderr, exit 2 (nodes/node_main.py)."""
+    run_node('trajectory_generator', TrajectoryGenerator, threads=1, args=args)
 
 
 if __name__ == '__main__':

@@ -114,9 +114,21 @@ def main(argv: list[str] | None = None) -> int:
                 phase = status.get('phase')
             if phase in ('done', 'error'):
                 break
-        else:
-            say(f'the job did not end within {args.timeout:g} s')
-            return 2
+        else:       # stop the robot, keep what was done: the report of a stopped job, exit 1
+            say(f'the job did not end within {args.timeout:g} s: abort_job')
+            abort = node.create_client(Trigger, 'cell_manager/abort_job')
+            if abort.wait_for_service(timeout_sec=5.0):
+                rclpy.spin_until_future_complete(node, abort.call_async(Trigger.Request()),
+                                                 timeout_sec=10.0)
+            end = time.monotonic() + 20.0
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.2)
+                with lock:
+                    if status.get('phase') in ('done', 'error'):
+                        break
+            write(out, folder, args.part, images, lines, time.monotonic() - t0, say)
+            say(f'stopped: the job did not end within {args.timeout:g} s')
+            return 1
         for _ in range(10):                  # the last debug image may still be on its way
             rclpy.spin_once(node, timeout_sec=0.05)
         code = write(out, folder, args.part, images, lines, time.monotonic() - t0, say)
