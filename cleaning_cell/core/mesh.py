@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 import scipy.sparse
+import scipy.sparse.csgraph
 
 MESH_EXTENSIONS = ('.stl', '.obj', '.ply')
 MAX_DIAGONAL = 5.0       # m: a bigger bounding-box diagonal means the file is in millimetres
@@ -295,6 +296,8 @@ def load_mesh(path: str | os.PathLike, validate: bool = True, name: str | None =
     if ext not in MESH_EXTENSIONS:
         raise MeshError(f'{src}: unknown mesh file extension {p.suffix!r} '
                         f'(expected one of {", ".join(MESH_EXTENSIONS)})')
+    if p.is_dir():
+        raise MeshError(f'{src}: is a directory, not a mesh file')
     if not p.is_file():
         raise MeshError(f'{src}: mesh file not found')
     try:
@@ -307,6 +310,12 @@ def load_mesh(path: str | os.PathLike, validate: bool = True, name: str | None =
         raise MeshError(f'{src}: cannot read mesh file: permission denied')
     if ext == '.ply' and _first_bytes(p, 3) != b'ply':
         raise MeshError(f"{src}: cannot parse PLY file: it does not start with 'ply'")
+    if ext == '.obj' and _obj_has_polygons(p):
+        vertices, faces = _read_obj_polygons(p)       # open3d reads no polygon faces
+        mesh = PartMesh(vertices, faces, name if name is not None else p.stem)
+        if validate:
+            validate_mesh(mesh, src)
+        return mesh
     with _quiet_native_output():
         try:
             raw = o3d.io.read_triangle_mesh(src, enable_post_processing=False,
@@ -331,6 +340,69 @@ def load_mesh(path: str | os.PathLike, validate: bool = True, name: str | None =
     if validate:
         validate_mesh(mesh, src)
     return mesh
+
+
+def _obj_has_polygons(path: Path) -> bool:
+    """True when an OBJ file has a face with more than three vertices (a quad, a polygon)."""
+    try:
+        with path.open('rb') as fh:
+            for line in fh:
+                if line.startswith(b'f ') and len(line.split()) > 4:
+                    return True
+    except OSError as exc:
+        raise MeshError(f'{path}: cannot read mesh file: {exc.strerror}') from None
+    return False
+
+
+def _read_obj_polygons(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read an OBJ's ``v`` and ``f`` records (numpy only), fan-triangulating every polygon.
+
+    Vertices are numbered in first-use order, unused ones dropped (as open3d's OBJ reader
+    does for triangles); ``f`` entries may be ``i``, ``i/t``, ``i//n`` or ``i/t/n``, 1-based
+    or negative (relative). Polygon ``a b c d ...`` of the file becomes the triangles
+    ``(a, b, c), (a, c, d), ...`` in order.
+
+    Raises:
+        MeshError: a malformed record, naming the file and line.
+    """
+    verts: list[list[float]] = []
+    tris: list[tuple[int, int, int]] = []
+    try:
+        text = path.read_text(errors='replace')
+    except OSError as exc:
+        raise MeshError(f'{path}: cannot read mesh file: {exc.strerror}') from None
+    for lineno, line in enumerate(text.splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        try:
+            if parts[0] == 'v':
+                verts.append([float(x) for x in parts[1:4]])
+                if len(verts[-1]) != 3:
+                    raise ValueError('a vertex needs 3 coordinates')
+            elif parts[0] == 'f':
+                idx = []
+                for tok in parts[1:]:
+                    i = int(tok.split('/')[0])
+                    idx.append(i - 1 if i > 0 else len(verts) + i)
+                if len(idx) < 3:
+                    raise ValueError('a face needs at least 3 vertices')
+                tris += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
+        except ValueError as exc:
+            raise MeshError(f'{path}: cannot parse OBJ file: line {lineno}: {exc}') from None
+    if not verts or not tris:
+        raise MeshError(f'{path}: no vertices or triangles read: empty mesh, or not a valid '
+                        'OBJ file')
+    v, f = np.asarray(verts, np.float64), np.asarray(tris, np.int64)
+    if ((f < 0) | (f >= len(v))).any():
+        k = int(np.flatnonzero(((f < 0) | (f >= len(v))).any(axis=1))[0])
+        raise MeshError(f'{path}: cannot parse OBJ file: triangle {k} indexes a vertex out of '
+                        f'range (the file has {len(v)} vertices)')
+    used, first = np.unique(f.ravel(), return_index=True)
+    used = used[np.argsort(first)]                     # first-use order
+    remap = np.full(len(v), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return v[used], remap[f]
 
 
 def save_mesh(mesh: PartMesh, path: str | os.PathLike) -> None:
@@ -421,12 +493,92 @@ def validate_mesh(mesh: PartMesh, source: str) -> None:
                         '(flip one side so all faces are counter-clockwise from the cleaned side)')
 
 
+def flipped(mesh: PartMesh, face_ids: np.ndarray | None = None) -> PartMesh:
+    """The mesh with the winding of ``face_ids`` (default all) reversed; face order, vertex
+    order and so every patch id are kept (vertex 0 of each face stays first)."""
+    f = np.array(mesh.faces)
+    ids = np.arange(mesh.n_faces) if face_ids is None else np.asarray(face_ids, np.int64)
+    f[ids] = f[ids][:, [0, 2, 1]]
+    return PartMesh(mesh.vertices, f, mesh.name)
+
+
+def inward_components(mesh: PartMesh) -> list[tuple[np.ndarray, float]]:
+    """The closed components whose faces are all wound inwards: [(face ids, volume m^3)].
+
+    A component (faces connected through shared edges) is closed when none of its edges is a
+    boundary edge; its signed volume (divergence theorem, about the component's centroid) is
+    positive when the normals point out of the enclosed material, as they must (a part is
+    cleaned from outside its material). An open surface (a panel, a one-sheet bowl) encloses no
+    volume: its winding says which side is cleaned and cannot be judged from the geometry.
+    Needs a mesh that :func:`validate_mesh` accepts (consistent winding, manifold edges).
+    """
+    if mesh.n_faces == 0:
+        return []
+    n_comp, label = scipy.sparse.csgraph.connected_components(mesh.face_adjacency_matrix,
+                                                              directed=False)
+    boundary_edge = mesh.edge_face_counts == 1
+    open_comp = np.zeros(n_comp, bool)
+    open_comp[label[boundary_edge[mesh.face_edges].any(axis=1)]] = True
+    out = []
+    tri = mesh.vertices[mesh.faces]
+    for c in np.flatnonzero(~open_comp):
+        ids = np.flatnonzero(label == c)
+        t = tri[ids] - tri[ids].reshape(-1, 3).mean(axis=0)
+        volume = float(np.einsum('ij,ij->i', t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+        if volume < 0:
+            out.append((ids, volume))
+    return out
+
+
+def check_orientation(mesh: PartMesh, source: str, fix: bool = False
+                      ) -> tuple[PartMesh, list[str]]:
+    """Detect closed components wound inwards (:func:`inward_components`).
+
+    Args:
+        mesh: a mesh :func:`validate_mesh` accepts.
+        source: the file or source name the messages start with.
+        fix: flip them (returns the flipped mesh and one warning per component) instead of
+            raising.
+
+    Raises:
+        MeshError: (``fix`` false) naming the source, the faces and what to do.
+    """
+    bad = inward_components(mesh)
+    if not bad:
+        return mesh, []
+    n = sum(len(ids) for ids, _ in bad)
+    what = (f'{n} of {mesh.n_faces} faces (faces {bad[0][0][0]}..., closed surface enclosing '
+            f'{-bad[0][1] * 1e6:.4g} cm^3) are wound inwards: their normals point into the '
+            'material, so the camera sees their back sides')
+    if not fix:
+        raise MeshError(f'{source}: {what}; re-run prepare_part on the source mesh (it flips '
+                        'them) or reverse the face winding')
+    out = flipped(mesh, np.concatenate([ids for ids, _ in bad]))
+    return out, [f'{source}: {what}: flipped them (face order and patch ids kept)']
+
+
 def _fmt(x: np.ndarray) -> str:
     return '[' + ', '.join(f'{float(c):.6g}' for c in x) + ']'
 
 
+def estimate_subdivided_faces(mesh: PartMesh, max_area: float) -> int:
+    """About how many faces :func:`subdivide_to_area` makes of ``mesh`` at ``max_area`` (m^2).
+
+    Each round halves a too-large face (its longest side is split), so a face of area a ends
+    as about 2^ceil(log2(a / max_area)) faces; the neighbours' conforming splits add a little
+    more (measured on the cell's parts: within 2 %). Costs O(F), no subdivision.
+    """
+    if not np.isfinite(max_area) or max_area <= 0:
+        raise ValueError(f'{mesh.name}: max_area must be a positive number of m^2, '
+                         f'got {max_area!r}')
+    ratio = np.asarray(mesh.face_areas, np.float64) / max_area
+    rounds = np.ceil(np.log2(np.maximum(ratio, 1.0)))
+    return int(np.minimum(np.exp2(np.minimum(rounds, 200.0)), 1e300).sum())
+
+
 def subdivide_to_area(mesh: PartMesh, max_area: float, max_rounds: int = 64,
-                      project: Callable[[np.ndarray], np.ndarray] | None = None) -> PartMesh:
+                      project: Callable[[np.ndarray], np.ndarray] | None = None,
+                      progress: Callable[[int, int], None] | None = None) -> PartMesh:
     """Split faces until every face area is at most ``max_area`` (m^2); deterministic.
 
     Each round marks the longest edge of every too-large face and splits every marked edge at
@@ -442,6 +594,7 @@ def subdivide_to_area(mesh: PartMesh, max_area: float, max_rounds: int = 64,
         max_rounds: safety bound on refinement rounds.
         project: optional map of the new edge midpoints (N, 3) -> (N, 3) onto the exact surface
             (the synthetic surfaces pass their formula); default: midpoints stay on the edge.
+        progress: called after each round with (round, faces so far).
 
     Raises:
         ValueError: ``max_area`` not positive/finite, or the mesh does not converge (e.g. NaN).
@@ -450,10 +603,12 @@ def subdivide_to_area(mesh: PartMesh, max_area: float, max_rounds: int = 64,
         raise ValueError(f'{mesh.name}: max_area must be a positive number of m^2, '
                          f'got {max_area!r}')
     current = mesh
-    for _ in range(max_rounds):
+    for k in range(max_rounds):
         if current.n_faces == 0 or not (current.face_areas > max_area).any():
             return current
         current = _refine_once(current, current.face_areas > max_area, project)
+        if progress is not None:
+            progress(k + 1, current.n_faces)
     raise ValueError(f'{mesh.name}: subdivision to {max_area:g} m^2 did not converge in '
                      f'{max_rounds} rounds')
 

@@ -16,6 +16,7 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +26,8 @@ from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.mesh import (
     MeshError,
     PartMesh,
+    check_orientation,
+    estimate_subdivided_faces,
     load_mesh,
     save_mesh,
     subdivide_to_area,
@@ -36,6 +39,10 @@ from cleaning_cell.core.surfaces import SURFACES, make_surface
 FORMAT = 'cleaning_cell.part/1'
 MESH_FILE, STAIN_FILE, INFO_FILE = 'mesh.ply', 'stain.npy', 'part.json'
 DEFAULT_STAIN_FRACTION = 0.064   # of the faces, --mesh without --stain-faces (demo: 1000/15.6k)
+MAX_FACES = 2_000_000            # default bound on a prepared mesh (demo: 33k; 2M: ~10 s, ~1 GB)
+PROGRESS_FACES = 200_000         # subdivisions expected to make more show their rounds
+
+Progress = Callable[[str], None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,12 +69,21 @@ def demo_part_name(config: str | os.PathLike = 'parts.yaml') -> str:
 def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
                max_face_area: float | None = None, stain_faces: int | None = None,
                seed: int | None = None, n_blobs: int | None = None,
-               max_passes: int | None = None) -> PreparedPart:
+               max_passes: int | None = None, max_faces: int = MAX_FACES,
+               progress: Progress | None = None) -> PreparedPart:
     """Build part ``part`` of ``config`` in memory (no files); keyword arguments override it.
+
+    A part is either ``generator:`` (+ ``params``) of core.surfaces, or ``mesh:`` a file
+    (STL/OBJ/PLY; a relative path is taken from the parts YAML's folder) with ``scale`` (metres
+    per file unit, default 1) and optional ``max_face_area`` (default the tool tip area); both
+    take ``stain: {n_faces, seed, n_blobs, max_passes}``. A mesh file goes through the same
+    checks as ``prepare_part --mesh`` (:func:`check_part_mesh`).
 
     Raises:
         ConfigError: unknown part or a bad field (the message names file, field, value).
-        ValueError: a bad override or a stain that does not fit the mesh.
+        MeshError: the mesh file is unusable (the message names it).
+        ValueError: a bad override, more than ``max_faces`` faces, or a stain that does not
+            fit the mesh.
     """
     cfg = load_config(config)
     parts = cfg.section('parts')
@@ -75,6 +91,14 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
         known = ', '.join(sorted(parts.data))
         raise ConfigError(f'{cfg.source}: no part {part!r} (parts: {known})')
     spec = parts.section(part)
+    if spec.has('mesh') and spec.has('generator'):
+        raise ConfigError(f'{spec.source}: give either \'generator\' or \'mesh\', not both')
+    if spec.has('mesh'):
+        return _build_mesh_entry(part, spec, Path(cfg.source).parent, max_face_area,
+                                 stain_faces, seed, n_blobs, max_passes, max_faces, progress)
+    if not spec.has('generator'):
+        raise ConfigError(f'{spec.source}: field \'generator\': missing (or give \'mesh\': '
+                          'a mesh file, with \'scale\')')
     generator = spec.get_str('generator', choices=list(SURFACES))
     params = spec.get('params', {}) or {}
     if not isinstance(params, dict):
@@ -82,11 +106,21 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
     area = _positive('max_face_area', max_face_area) if max_face_area is not None \
         else spec.get_float('max_face_area', lo=1e-12, hi=1.0)
     st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)
+    own_area = spec.get_float('max_face_area', lo=1e-12, hi=1.0)
+    if area < own_area:        # the face budget, from the part at its own face size
+        try:
+            coarse = make_surface(generator, **params, max_face_area=own_area, name=part)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f'{spec.source}: {exc}') from None
+        _check_face_budget(coarse, area, max_faces, f'{spec.source} (generated {generator})')
+        if progress is not None and estimate_subdivided_faces(coarse, area) > PROGRESS_FACES:
+            progress(f'building {part}: about {estimate_subdivided_faces(coarse, area):,} '
+                     'faces')
     try:
         mesh = make_surface(generator, **params, max_face_area=area, name=part)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f'{spec.source}: {exc}') from None
-    validate_mesh(mesh, f'{spec.source} (generated {generator})')
+    mesh, _ = check_part_mesh(mesh, f'{spec.source} (generated {generator})')
     source = {'kind': 'generator', 'generator': generator, 'params': params,
               'config': cfg.source}
     return _finish(mesh, st, area, source)
@@ -97,15 +131,58 @@ def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -
     mesh.ply, a mesh file, or the parts.yaml part (default the demo part) built exactly as
     :func:`build_part` builds it for the driver (same triangle order; the stain is not read).
 
+    Every source goes through :func:`check_part_mesh` (NaN, size, degenerate faces,
+    winding, faces wound inwards).
+
     Raises:
         MeshError, ValueError: the file or part cannot be loaded (the message names it).
     """
     if part_folder:
-        return load_mesh(Path(part_folder) / 'mesh.ply', validate=False,
-                         name=Path(part_folder).name)
+        return load_prepared_mesh(part_folder)
     if mesh_file:
-        return load_mesh(Path(mesh_file))
+        return load_part_mesh(mesh_file)
     return build_part(part or demo_part_name()).mesh
+
+
+def check_part_mesh(mesh: PartMesh, source: str, fix_orientation: bool = False
+                    ) -> tuple[PartMesh, list[str]]:
+    """The one validation of a part mesh, wherever it comes from (a file, a prepared folder, a
+    generator): :func:`~cleaning_cell.core.mesh.validate_mesh` (not empty, finite vertices,
+    plausible size in metres, no degenerate or non-manifold faces, consistent winding), then
+    closed surfaces wound inwards (:func:`~cleaning_cell.core.mesh.check_orientation`):
+    flipped with a warning when ``fix_orientation`` (prepare_part converting a user's file),
+    else refused.
+
+    Returns:
+        (the mesh, possibly flipped; warnings, each naming ``source``).
+
+    Raises:
+        MeshError: the message starts with ``source`` and says what to do.
+    """
+    validate_mesh(mesh, source)
+    return check_orientation(mesh, source, fix=fix_orientation)
+
+
+def load_part_mesh(path: str | os.PathLike, name: str | None = None) -> PartMesh:
+    """A part mesh file (metres) loaded and checked by :func:`check_part_mesh` (a mesh wound
+    inwards is refused: ``prepare_part --mesh`` flips it)."""
+    mesh = load_mesh(Path(path), validate=False, name=name)
+    return check_part_mesh(mesh, str(path))[0]
+
+
+def load_prepared_mesh(folder: str | os.PathLike) -> PartMesh:
+    """The mesh.ply of a prepared part folder, checked by :func:`check_part_mesh` and against
+    its part.json (face count)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise MeshError(f'{folder}: not a prepared part folder (' + (
+            'it is a file' if folder.exists() else 'no such folder') + ')')
+    info = read_part_info(folder)
+    mesh = load_part_mesh(folder / MESH_FILE, name=info.get('name', folder.name))
+    if info.get('n_faces') not in (None, mesh.n_faces):
+        raise MeshError(f'{folder / INFO_FILE}: n_faces {info["n_faces"]} but the mesh has '
+                        f'{mesh.n_faces}')
+    return mesh
 
 
 def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', *,
@@ -113,7 +190,9 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
                  max_face_area: float | None = None, stain_faces: int | None = None,
                  seed: int | None = None, n_blobs: int | None = None,
                  max_passes: int | None = None, scale: float = 1.0,
-                 config: str | os.PathLike = 'parts.yaml') -> PreparedPart:
+                 config: str | os.PathLike = 'parts.yaml', force: bool = False,
+                 max_faces: int = MAX_FACES, progress: Progress | None = None
+                 ) -> PreparedPart:
     """Prepare a part and write ``<out>/<name>/{mesh.ply, stain.npy, part.json}``.
 
     Either ``part`` (a name in ``config``; overrides as in :func:`build_part`) or ``mesh_path``
@@ -121,21 +200,30 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
     ``max_face_area`` defaults to the tool tip area pi d^2 / 4 of cell.yaml, ``stain_faces`` to
     6.4 % of the faces, ``seed`` to 0).
 
+    An existing, non-empty ``<out>/<name>`` is refused before any work unless ``force``; a mesh
+    that would have more than ``max_faces`` faces is refused before subdividing, with the count
+    it would make; ``progress`` gets a line per subdivision round of a long run.
+
     Raises:
         MeshError, ConfigError, ValueError: bad input, with a message naming it.
     """
     if (part is None) == (mesh_path is None):
         raise ValueError('give exactly one of a part name or a mesh file')
+    if isinstance(max_faces, bool) or not isinstance(max_faces, int) or max_faces < 1:
+        raise ValueError(f'max_faces must be a positive integer, got {max_faces!r}')
+    label = name or (part if part is not None else Path(mesh_path).stem)
+    target = Path(out) / label
+    if not force and (target.is_file() or (target.is_dir() and any(target.iterdir()))):
+        raise ValueError(f'{target}: already exists (a part prepared before?); use --force to '
+                         'overwrite it, or another --out / --name')
     if part is not None:
         prepared = build_part(part, config, max_face_area=max_face_area,
                               stain_faces=stain_faces, seed=seed, n_blobs=n_blobs,
-                              max_passes=max_passes)
-        label = name or part
+                              max_passes=max_passes, max_faces=max_faces, progress=progress)
     else:
-        prepared = _prepare_file(Path(mesh_path), name, max_face_area, stain_faces, seed,
-                                 n_blobs, max_passes, scale)
-        label = prepared.mesh.name
-    return write_prepared(prepared, Path(out) / label, label)
+        prepared = _prepare_file(Path(mesh_path), label, max_face_area, stain_faces, seed,
+                                 n_blobs, max_passes, scale, max_faces, progress)
+    return write_prepared(prepared, target, label)
 
 
 def write_prepared(prepared: PreparedPart, folder: str | os.PathLike,
@@ -163,12 +251,14 @@ def write_prepared(prepared: PreparedPart, folder: str | os.PathLike,
 def load_prepared(folder: str | os.PathLike) -> tuple[PartMesh, np.ndarray]:
     """Load a prepared part folder: (mesh with the saved vertex/face order, (F,) int8 stain).
 
+    The mesh is checked by :func:`check_part_mesh` (as prepare_part checks a mesh file).
+
     Raises:
-        MeshError: a missing/unreadable file or a stain that does not match the mesh.
+        MeshError: a missing/unreadable file, a bad mesh (NaN vertex, in millimetres, wound
+            inwards, ...) or a stain that does not match the mesh; the message names the file.
     """
     folder = Path(folder)
-    info = read_part_info(folder)
-    mesh = load_mesh(folder / MESH_FILE, validate=False, name=info.get('name', folder.name))
+    mesh = load_prepared_mesh(folder)
     path = folder / STAIN_FILE
     try:
         stain = np.load(path, allow_pickle=False)
@@ -179,10 +269,15 @@ def load_prepared(folder: str | os.PathLike) -> tuple[PartMesh, np.ndarray]:
     if stain.shape != (mesh.n_faces,) or stain.dtype != np.int8:
         raise MeshError(f'{path}: stain has shape {stain.shape} dtype {stain.dtype}, expected '
                         f'({mesh.n_faces},) int8 for {folder / MESH_FILE}')
-    if info.get('n_faces') not in (None, mesh.n_faces):
-        raise MeshError(f'{folder / INFO_FILE}: n_faces {info["n_faces"]} but the mesh has '
-                        f'{mesh.n_faces}')
+    if stain.size and stain.min() < 0:
+        raise MeshError(f'{path}: stain passes must be >= 0, got {int(stain.min())}')
     return mesh, stain
+
+
+def load_prepared_part(folder: str | os.PathLike) -> PreparedPart:
+    """:func:`load_prepared` as a PreparedPart (mesh, stain, part.json, folder)."""
+    mesh, stain = load_prepared(folder)
+    return PreparedPart(mesh, stain, read_part_info(folder), Path(folder))
 
 
 def read_part_info(folder: str | os.PathLike) -> dict:
@@ -218,6 +313,8 @@ def main(argv: list[str] | None = None) -> int:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument('--part', help='a part name from config/parts.yaml')
     src.add_argument('--mesh', help='an STL/OBJ/PLY mesh file (metres unless --scale)')
+    src.add_argument('--check', metavar='FOLDER',
+                     help='only check a prepared part folder (as every node loads it)')
     parser.add_argument('--out', default='out/parts', help='output root (default out/parts)')
     parser.add_argument('--name', help='part name = output sub-folder (default part/file stem)')
     parser.add_argument('--max-face-area', type=float, help='m^2; every face at most this')
@@ -228,16 +325,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--scale', type=float, default=1.0,
                         help='metres per mesh file unit (0.001 for a file in millimetres)')
     parser.add_argument('--config', default='parts.yaml', help='parts YAML (default parts.yaml)')
+    parser.add_argument('--max-faces', type=int, default=MAX_FACES,
+                        help=f'refuse a mesh that would have more faces (default {MAX_FACES:,})')
+    parser.add_argument('--force', action='store_true',
+                        help='overwrite an existing <out>/<name> folder')
     args = parser.parse_args(argv)
+
+    def progress(line: str) -> None:
+        print(f'prepare_part: {line}', file=sys.stderr, flush=True)
     try:
-        prepared = prepare_part(args.part, args.out, mesh_path=args.mesh, name=args.name,
-                                max_face_area=args.max_face_area, stain_faces=args.stain_faces,
-                                seed=args.seed, n_blobs=args.blobs, max_passes=args.max_passes,
-                                scale=args.scale, config=args.config)
+        if args.check:
+            prepared = load_prepared_part(args.check)
+        else:
+            prepared = prepare_part(args.part, args.out, mesh_path=args.mesh, name=args.name,
+                                    max_face_area=args.max_face_area,
+                                    stain_faces=args.stain_faces, seed=args.seed,
+                                    n_blobs=args.blobs, max_passes=args.max_passes,
+                                    scale=args.scale, config=args.config, force=args.force,
+                                    max_faces=args.max_faces, progress=progress)
     except (MeshError, ConfigError, ValueError) as exc:
         print(f'prepare_part: error: {exc}', file=sys.stderr)
         return 2
-    print(summary(prepared))
+    except MemoryError:
+        print('prepare_part: error: out of memory: use a larger --max-face-area or a lower '
+              '--max-faces', file=sys.stderr)
+        return 2
+    print(summary(prepared) if 'stain' in prepared.info and 'face_area' in prepared.info
+          else f'{prepared.mesh.name}: {prepared.mesh.n_faces} faces -> {prepared.folder}')
     return 0
 
 
@@ -270,26 +384,94 @@ def _stain_spec(spec: Config | None, stain_faces: int | None, seed: int | None,
             'max_passes': pick('max_passes', max_passes, 3, 1, 127)}
 
 
-def _prepare_file(path: Path, name: str | None, max_face_area: float | None,
-                  stain_faces: int | None, seed: int | None, n_blobs: int | None,
-                  max_passes: int | None, scale: float) -> PreparedPart:
-    src = str(path)
-    scale = _positive('scale', scale)
-    if max_face_area is None:
-        d = load_config('cell.yaml').get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
-        max_face_area = math.pi * d * d / 4.0
-    area = _positive('max_face_area', max_face_area)
-    st = _stain_spec(None, stain_faces, seed, n_blobs, max_passes)
-    raw = load_mesh(path, validate=False, name=name or path.stem)
+def _tip_area() -> float:
+    """m^2, the tool tip area pi d^2 / 4 of cell.yaml (the default face size bound)."""
+    d = load_config('cell.yaml').get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
+    return math.pi * d * d / 4.0
+
+
+def _check_face_budget(mesh: PartMesh, area: float, max_faces: int, src: str) -> int:
+    """Refuse (ValueError) a subdivision expected to make more than ``max_faces`` faces, naming
+    the count and the smallest face area that fits; returns the expected count."""
+    expected = estimate_subdivided_faces(mesh, area)
+    if expected <= max_faces:
+        return expected
+    lo, hi = area, max(area, float(mesh.face_areas.max()))   # the area that fits, by bisection
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if estimate_subdivided_faces(mesh, mid) > max_faces else (lo, mid)
+    raise ValueError(f'{src}: subdividing its {mesh.n_faces} faces ({mesh.total_area * 1e4:.1f} '
+                     f'cm^2) to at most {area:.3g} m^2 each would make about {expected:,} faces, '
+                     f'over the limit of {max_faces:,}: use --max-face-area {hi:.2g} or more, '
+                     'or raise --max-faces')
+
+
+def _prepare_mesh(raw: PartMesh, src: str, area: float, scale: float, st: dict,
+                  max_faces: int, progress: Progress | None, source: dict) -> PreparedPart:
+    """Scale, check (flipping a surface wound inwards, with a warning), bound, subdivide,
+    check again, stain."""
     raw = PartMesh(raw.vertices * scale, raw.faces, raw.name)
-    validate_mesh(raw, src)
-    mesh = subdivide_to_area(raw, area)
-    validate_mesh(mesh, f'{src} (subdivided)')
+    raw, warnings = check_part_mesh(raw, src, fix_orientation=True)
+    for w in warnings:
+        if progress is not None:
+            progress(f'warning: {w}')
+    expected = _check_face_budget(raw, area, max_faces, src)
+    report = None
+    if progress is not None and expected > PROGRESS_FACES:
+        progress(f'subdividing {src}: {raw.n_faces:,} faces to about {expected:,}')
+
+        def report(k: int, n: int) -> None:
+            progress(f'subdividing {src}: round {k}, {n:,} faces')
+    mesh = subdivide_to_area(raw, area, progress=report)
+    mesh, _ = check_part_mesh(mesh, f'{src} (subdivided)')
     if st['n_faces'] == -1:
         st['n_faces'] = round(DEFAULT_STAIN_FRACTION * mesh.n_faces)
-    source = {'kind': 'file', 'path': str(path.resolve()), 'scale': scale,
-              'n_faces_in_file': raw.n_faces}
-    return _finish(mesh, st, area, source)
+    prepared = _finish(mesh, st, area, dict(source, scale=scale, n_faces_in_file=raw.n_faces))
+    if warnings:
+        prepared.info['warnings'] = warnings
+    return prepared
+
+
+def _prepare_file(path: Path, name: str | None, max_face_area: float | None,
+                  stain_faces: int | None, seed: int | None, n_blobs: int | None,
+                  max_passes: int | None, scale: float, max_faces: int = MAX_FACES,
+                  progress: Progress | None = None) -> PreparedPart:
+    scale = _positive('scale', scale)
+    area = _positive('max_face_area', _tip_area() if max_face_area is None else max_face_area)
+    st = _stain_spec(None, stain_faces, seed, n_blobs, max_passes)
+    raw = load_mesh(path, validate=False, name=name or path.stem)
+    return _prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
+                         {'kind': 'file', 'path': str(path.resolve())})
+
+
+def _build_mesh_entry(part: str, spec: Config, base: Path, max_face_area: float | None,
+                      stain_faces: int | None, seed: int | None, n_blobs: int | None,
+                      max_passes: int | None, max_faces: int,
+                      progress: Progress | None) -> PreparedPart:
+    """A parts.yaml ``mesh:`` entry: the file (relative to the YAML's folder), ``scale``,
+    ``max_face_area`` (default the tool tip area) and ``stain``, prepared as
+    ``prepare_part --mesh`` prepares a file."""
+    rel = spec.get_str('mesh')
+    if not rel:
+        raise ConfigError(f'{spec.source}: field \'mesh\': empty path')
+    path = Path(rel).expanduser()
+    path = path if path.is_absolute() else base / path
+    scale = spec.get_float('scale', 1.0, lo=1e-9, hi=1e3)
+    if max_face_area is not None:
+        area = _positive('max_face_area', max_face_area)
+    elif spec.has('max_face_area'):
+        area = spec.get_float('max_face_area', lo=1e-12, hi=1.0)
+    else:
+        area = _tip_area()
+    if spec.has('params'):
+        raise ConfigError(f'{spec.source}: field \'params\': only for a \'generator\' part')
+    st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)
+    try:
+        raw = load_mesh(path, validate=False, name=part)
+    except MeshError as exc:
+        raise MeshError(f'{spec.source}: field \'mesh\': {exc}') from None
+    return _prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
+                         {'kind': 'file', 'path': str(path.resolve()), 'config': spec.source})
 
 
 def _finish(mesh: PartMesh, st: dict, max_face_area: float, source: dict) -> PreparedPart:
