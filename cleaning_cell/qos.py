@@ -6,6 +6,9 @@
 - ``COMMAND``: commands and results (reliable, volatile, depth 10).
 - ``CAMERA``: camera topics: reliable so a requested frame is not dropped, depth 2.
 """
+import os
+from pathlib import Path
+
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -13,6 +16,12 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+
+# Fast DDS shared-memory segments big enough for a camera frame (cleaning_cell/data/fastdds.xml
+# says why): set before any participant exists, unless the user chose a profile file.
+FASTDDS_PROFILE = Path(__file__).resolve().parent / 'data' / 'fastdds.xml'
+if not os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
 
 SENSOR = qos_profile_sensor_data
 

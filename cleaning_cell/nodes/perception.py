@@ -29,7 +29,7 @@ from cleaning_cell.core.mesh import MeshError, PartMesh
 from cleaning_cell.core.observation import ObserverStateError, StainObserver
 from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.nodes.node_main import run_node
-from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
+from cleaning_cell.qos import LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import node_part_mesh
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
@@ -102,12 +102,14 @@ class PerceptionNode(Node):
         self._frame_count = 0                        # clouds received
         self._image_count = 0                        # colour images received
         group = ReentrantCallbackGroup()
-        self.create_subscription(Image, 'camera/color/image_raw', self.on_image, CAMERA,
+        # camera topics: sensor-data QoS (best effort), which a best-effort camera driver
+        # feeds and a reliable one (the sim's) matches too
+        self.create_subscription(Image, 'camera/color/image_raw', self.on_image, SENSOR,
                                  callback_group=group)
-        self.create_subscription(PointCloud2, 'camera/depth/points', self.on_cloud, CAMERA,
+        self.create_subscription(PointCloud2, 'camera/depth/points', self.on_cloud, SENSOR,
                                  callback_group=group)
         self.create_subscription(CameraInfo, 'camera/color/camera_info', self.on_info,
-                                 CAMERA, callback_group=group)
+                                 SENSOR, callback_group=group)
         self.create_subscription(PoseStamped, 'holder/tcp_pose', self.on_holder_pose,
                                  SENSOR, callback_group=group)
         self._joints: dict[str, np.ndarray] = {}

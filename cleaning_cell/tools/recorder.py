@@ -277,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy  # noqa: PLC0415
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
 
+    import cleaning_cell.qos  # noqa: F401, PLC0415  (the cell's Fast DDS profile)
+
     sink = McapSink(args.out)
     rclpy.init(args=ros_args)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
