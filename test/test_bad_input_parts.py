@@ -278,13 +278,10 @@ def test_a_node_refuses_a_bad_folder_at_start_up_in_one_line(tmp_path):
     v = np.array(mesh.vertices)
     v[3, 1] = np.nan
     save_mesh(PartMesh(v, mesh.faces, mesh.name), folder / 'mesh.ply')
-    env = {'ROS_DOMAIN_ID': '0', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-           'ROS_LOG_DIR': str(tmp_path / 'log')}
-    import os
-    for node in ('setup_planner', 'perception'):
+    for node in ('setup_planner', 'perception'):     # (conftest isolates the ROS domain)
         res = subprocess.run([sys.executable, '-m', f'cleaning_cell.nodes.{node}', '--ros-args',
                               '-p', f'part_folder:={folder}'], capture_output=True, text=True,
-                             timeout=120, env={**os.environ, **env})
+                             timeout=120)
         assert res.returncode == 2, (res.stdout, res.stderr)
         lines = [s for s in res.stderr.splitlines() if s.strip()]
         assert len(lines) == 1, lines

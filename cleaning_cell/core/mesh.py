@@ -464,7 +464,8 @@ def validate_mesh(mesh: PartMesh, source: str) -> None:
     diag = float(np.linalg.norm(extent))
     if diag > MAX_DIAGONAL:
         raise MeshError(f'{source}: bounding box {_fmt(extent)} (diagonal {diag:.4g}) is over '
-                        f'{MAX_DIAGONAL:g} m: is the mesh in millimetres? Parts must be in metres')
+                        f'{MAX_DIAGONAL:g} m: is the mesh in millimetres? Parts must be in metres '
+                        '(prepare_part --scale 0.001 converts millimetres)')
     if extent.max() < MIN_EXTENT:
         raise MeshError(f'{source}: bounding box {_fmt(extent)} is under {MIN_EXTENT * 100:g} cm '
                         'in every direction: metres expected (is the mesh scaled wrongly?)')

@@ -30,6 +30,7 @@ from cleaning_cell.core.setup_sampling import (
     Candidates,
     CountingReach,
     ReachFn,
+    eliminate_dominated,
     fine_uniform,
     hierarchical,
     random_sampling,
@@ -47,6 +48,13 @@ from cleaning_cell.core.transforms import apply, invert, make_transform, rotate
 SOLVERS = ('auto', 'milp', 'branch_and_bound')
 CONFIRM = ('none', 'exact')
 PatchReach = Callable[[NDArray[np.float64]], NDArray[np.bool_]]   # T_world_part -> (P,) bool
+SAMPLING_SHARE = 0.7     # of search.time_limit the candidate sampling of a plan call may use
+MIN_SOLVE_TIME = 0.05    # s, what a solver gets when sampling used the whole time limit
+
+
+class _SamplingTimeError(Exception):
+    """The sampling deadline passed (raised by the timed reach function, caught by the
+    planner, which keeps the setups evaluated so far)."""
 
 
 # --------------------------------------------------------------------------- settings
@@ -182,19 +190,22 @@ def sample_candidates(space: SetupSpace, reach: ReachFn | CountingReach,
 
 def solve(pb: CoverProblem, settings: PlannerSettings) -> tuple[SearchResult, dict]:
     """Plan ``pb`` with ``settings.solver``; 'auto' runs the MILP and, unless it proved the
-    optimum, branch-and-bound too (each within ``settings.time_limit``), and keeps the cheaper
+    optimum, branch-and-bound too (together within ``settings.time_limit``: branch-and-bound
+    gets what the MILP left, at least ``MIN_SOLVE_TIME``), and keeps the cheaper
     plan (the MILP on ties). Both search lazily over growing element sets (exact).
 
     Returns:
         (the chosen result, {solver name: result} of every solver run).
     """
     runs: dict[str, SearchResult] = {}
+    t0 = time.perf_counter()
     if settings.solver in ('auto', 'milp'):
         runs['milp'] = solve_milp(pb, settings.time_limit)
     if settings.solver == 'branch_and_bound' or (
             settings.solver == 'auto' and not runs['milp'].proved):
+        left = max(settings.time_limit - (time.perf_counter() - t0), MIN_SOLVE_TIME)
         runs['branch_and_bound'] = branch_and_bound(
-            pb, settings.time_limit, guiding=settings.guiding, pruning=settings.pruning,
+            pb, left, guiding=settings.guiding, pruning=settings.pruning,
             forced_move=settings.forced_move, bound=settings.bound,
             branching=settings.branching, lazy_rows=True)
     best = min(runs.values(), key=lambda r: (r.cost, r.solver != 'milp'))
@@ -247,19 +258,46 @@ class SetupPlan:
     n_rfc: int = 0
     n_candidates: int = 0
     runs: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
 
     @property
     def n_setups(self) -> int:
         return int(self.rows.size)
 
+    @property
+    def nothing_to_clean(self) -> bool:
+        """No patch needs a pass: the plan is empty and complete."""
+        return self.solver == 'none'
+
     def summary(self) -> str:
         """One line for logs and status messages."""
-        s = (f'{self.n_setups} setups, T = {self.cost:.1f} s ({self.solver}, '
-             f'{"proved optimal" if self.proved else f"gap {self.gap:.2%}"})')
-        if self.uncoverable.size:
-            s += (f'; {self.uncoverable.size} patches ({self.uncoverable_area * 1e4:.2f} cm^2) '
-                  f'unreachable')
+        if self.nothing_to_clean:
+            s = 'nothing to clean: no patch needs a pass (0 setups)'
+        elif self.n_setups == 0 and self.uncoverable.size:
+            s = (f'nothing reachable: none of the {self.uncoverable.size} stained patches '
+                 f'({self.uncoverable_area * 1e4:.2f} cm^2) is reached from any of the '
+                 f'{self.n_rfc} setups sampled: 0 setups')
+        else:
+            s = (f'{self.n_setups} setups, T = {self.cost:.1f} s ({self.solver}, '
+                 f'{"proved optimal" if self.proved else f"gap {self.gap:.2%}"})')
+            if self.uncoverable.size:
+                s += (f'; {self.uncoverable.size} patches ({self.uncoverable_area * 1e4:.2f} '
+                      'cm^2) unreachable')
+        for note in self.notes:
+            s += f'; {note}'
         return s
+
+
+def empty_plan(n_patches: int, dim: int, note: str = '') -> SetupPlan:
+    """The plan of a map where no patch needs a pass: no setups, every patch assigned -1,
+    cost 0, proved (solver ``'none'``)."""
+    return SetupPlan(
+        rows=np.zeros(0, np.int64), samples=np.zeros((0, dim)), poses=np.zeros((0, 4, 4)),
+        passes=np.zeros(0, np.int64), assignment=np.full(n_patches, -1, np.int64), cost=0.0,
+        setup_time=0.0, contact_time=0.0, reposition_time=0.0, solver='none', proved=True,
+        gap=0.0, lower_bound=0.0, status='nothing to clean', solve_time=0.0, n_expansions=0,
+        uncoverable=np.zeros(0, np.int64), uncoverable_area=0.0,
+        notes=[note] if note else [])
 
 
 def uncoverable(candidates: Candidates, passes: ArrayLike) -> NDArray[np.int64]:
@@ -487,6 +525,7 @@ class SetupPlanner:
         self.candidates: Candidates | None = None
         self.part: Part | None = None
         self.sampling_time = 0.0
+        self.sampling_note = ''
 
     @classmethod
     def from_config(cls, planner: Config, cell: Config,
@@ -518,9 +557,13 @@ class SetupPlanner:
             self._holder_cache[key] = self.holder_ok(T_world_part)
         return self._holder_cache[key]
 
-    def candidates_for(self, part: Part) -> Candidates:
+    def candidates_for(self, part: Part, deadline: float | None = None) -> Candidates:
         """Candidate setups of this part's patches: sampled once per mesh and patch set; a
-        later patch set within the sampled one (a replan: fewer patches left) reuses them."""
+        later patch set within the sampled one (a replan: fewer patches left) reuses them.
+
+        ``deadline`` (``time.perf_counter()`` s): sampling stops there and keeps the setups
+        evaluated so far (non-dominated), noted in :attr:`sampling_note`.
+        """
         ids = np.asarray(part.patch_ids, dtype=np.int64)
         full = self._full
         reuse = (full is not None and self._mesh is part.mesh
@@ -530,7 +573,24 @@ class SetupPlanner:
             pr = make_patch_reach(self.cleaner_reach, part.mesh, ids, self.T_world_cleaner)
             fn = make_reach_fn(self.space, pr, ids.size,
                                self._holder if self.holder_ok is not None else None)
-            full = sample_candidates(self.space, fn, self.settings, None, part.areas)
+
+            def timed(sample: NDArray[np.float64]) -> NDArray[np.bool_]:
+                if deadline is not None and time.perf_counter() > deadline:
+                    raise _SamplingTimeError
+                return fn(sample)
+            counting = CountingReach(self.space, timed)
+            self.sampling_note = ''
+            try:
+                full = sample_candidates(self.space, counting, self.settings, None,
+                                         part.areas)
+            except _SamplingTimeError:
+                keys = [k for k in counting._mine if k in counting.store]
+                S = np.array([counting._mine[k] for k in keys]).reshape(-1, self.space.dim)
+                C = np.array([counting.store[k] for k in keys], bool).reshape(-1, ids.size)
+                full = eliminate_dominated(Candidates(S, C, len(keys),
+                                                      f'{self.settings.sampler} (stopped)'))
+                self.sampling_note = (f'sampling stopped at the time limit after {len(keys)} '
+                                      'setups evaluated')
             self.sampling_time = time.perf_counter() - t0
             self._full, self._mesh, self._ids = full, part.mesh, ids.copy()
         cols = np.searchsorted(self._ids, ids) if self._ids.size else np.zeros(0, np.int64)
@@ -542,13 +602,28 @@ class SetupPlanner:
     def plan(self, part: Part, executed: Sequence[int] = ()) -> SetupPlan:
         """Plan (or, with ``executed`` candidate rows, replan) the part's stained patches; with
         ``confirm='exact'`` the plan's setups are re-checked by exact IK and the plan is
-        recomputed while a setup loses an assigned patch."""
-        cands = self.candidates_for(part)
+        recomputed while a setup loses an assigned patch.
+
+        The whole call keeps to ``settings.time_limit``: the sampling of new candidates gets
+        ``SAMPLING_SHARE`` of it (then stops, keeping what it evaluated), the solvers what is
+        left (at least ``MIN_SOLVE_TIME`` each round). A map with no patch needing a pass
+        gives the empty plan (:func:`empty_plan`, "nothing to clean") without sampling.
+        """
+        t0 = time.perf_counter()
+        limit = self.settings.time_limit
+        if part.patch_ids.size == 0 or not (part.passes > 0).any():
+            self.part = part
+            return empty_plan(part.patch_ids.size, self.space.dim)
+        cands = self.candidates_for(part, t0 + SAMPLING_SHARE * limit)
+        plan = None
         for _ in range(self.settings.confirm_rounds):
-            plan = replan(cands, part.areas, part.passes, self.cost, self.settings, executed,
-                          self.space)
+            left = max(limit - (time.perf_counter() - t0), MIN_SOLVE_TIME)
+            plan = replan(cands, part.areas, part.passes, self.cost,
+                          replace(self.settings, time_limit=left), executed, self.space)
             if self.exact_reach is None or not self._confirm(part, cands, plan):
-                return plan
+                break
+        if self.sampling_note:
+            plan.notes.append(self.sampling_note)
         return plan
 
     def _confirm(self, part: Part, cands: Candidates, plan: SetupPlan) -> bool:

@@ -25,6 +25,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
@@ -65,7 +66,8 @@ RANGES = {
     'sampling.max_rfc': ('hierarchical sampling stops after this many reach calls', 1,
                          10_000_000),
     'sampling.random_max_samples': ('random sampling gives up after this many', 1, 1_000_000),
-    'search.time_limit': ('s, T_max of each solver', 0.01, 3600.0),
+    'search.time_limit': ('s, T_max of a whole plan call: sampling, then the solvers', 0.01,
+                          3600.0),
     'search.confirm_rounds': ('most replans after the exact check drops a patch', 1, 20),
     'holder.ik_seeds': ('random restarts of the holder pose IK', 0, 100),
 }
@@ -126,6 +128,10 @@ def _plain(v):
     return v
 
 
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f'{x:g}'
+
+
 def _descriptor(name: str, value) -> ParameterDescriptor:
     text, lo, hi = RANGES.get(name, (TEXT.get(name, name), None, None))
     d = ParameterDescriptor(description=text)
@@ -160,7 +166,7 @@ class SetupPlannerNode(Node):
         defaults = load_config(self.get_parameter('config_file').value).section(SECTION)
         self._names = []
         for name, value in _flatten(defaults.data).items():
-            self.declare_parameter(name, value, _descriptor(name, value))
+            self._declare(name, value)
             self._names.append(name)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.cell = load_config('cell.yaml')
@@ -172,6 +178,7 @@ class SetupPlannerNode(Node):
         self._planner: SetupPlanner | None = None
         self._stain: Part | None = None
         self._stain_msg: PointCloud2 | None = None
+        self._stain_error = ''                          # why the last map was rejected
         self._part_pose: np.ndarray | None = None
         self._plan: SetupPlan | None = None
         group = ReentrantCallbackGroup()
@@ -191,6 +198,26 @@ class SetupPlannerNode(Node):
         self.get_logger().info(f'setup_planner ready: part {self.mesh.name!r}')
 
     # ------------------------------------------------------------------ parameters
+    def _declare(self, name: str, value) -> None:
+        """Declare ``name`` with its planner.yaml default; a start-up override of the wrong
+        type or out of range is one ConfigError line (exit 2), an integer given for a float
+        parameter (``-p search.time_limit:=10``) is taken as that float."""
+        over = self._parameter_overrides.get(name)
+        if (over is not None and isinstance(value, float)
+                and over.type_ == Parameter.Type.INTEGER):
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE,
+                                                        float(over.value))
+        try:
+            self.declare_parameter(name, value, _descriptor(name, value))
+        except (InvalidParameterTypeException, InvalidParameterValueException):
+            got = _plain(over.value) if over is not None else value
+            text, lo, hi = RANGES.get(name, (TEXT.get(name, name), None, None))
+            if lo is not None and isinstance(got, (int, float)) and not isinstance(got, bool):
+                why = f'outside [{_num(lo)}, {_num(hi)}] ({text})'
+            else:
+                why = f'must be {type(value).__name__} like the default {value!r} ({text})'
+            raise ConfigError(f'parameter {name}: value {got!r} {why}') from None
+
     def _config(self, overrides: dict | None = None) -> Config:
         flat = {n: _plain(self.get_parameter(n).value) for n in self._names
                 if n not in NODE_ONLY}
@@ -240,13 +267,21 @@ class SetupPlannerNode(Node):
             keep = passes > 0
             part = Part(self.mesh, ids[keep], passes[keep], areas[keep])
         except (ValueError, KeyError) as exc:
-            self.get_logger().error(f'stain/patches rejected: {exc}')
-            self._status('error', 'error', f'stain/patches rejected: {exc}')
+            dropped = ' (the previous map is dropped: plan waits for a valid one)' \
+                if self._stain is not None else ''
+            with self._lock:                       # never plan on a stale map unannounced
+                self._stain, self._stain_msg = None, None
+                self._stain_error = f'the last stain/patches was rejected: {exc}'
+            self.get_logger().error(f'stain/patches rejected: {exc}{dropped}')
+            self._status('error', 'error', f'stain/patches rejected: {exc}{dropped}')
             return
         with self._lock:
             self._stain, self._stain_msg = part, msg
-        self.get_logger().info(f'stain map: {part.patch_ids.size} triangles need passes, '
-                               f'{part.areas.sum() * 1e4:.1f} cm^2')
+            self._stain_error = ''
+        line = (f'stain map: {part.patch_ids.size} triangles need passes, '
+                f'{part.areas.sum() * 1e4:.1f} cm^2')
+        self.get_logger().info(line)
+        self._status('idle', 'ok', f'{line}; ready to plan (setup_planner/plan)')
         if self.get_parameter('plan_on_stain').value:
             threading.Thread(target=self._plan_and_publish, daemon=True).start()
 
@@ -268,8 +303,10 @@ class SetupPlannerNode(Node):
 
     def _plan_locked(self) -> tuple[bool, str]:
         with self._lock:
-            part = self._stain
+            part, error = self._stain, self._stain_error
         if part is None:
+            if error:
+                return False, f'no valid stain map: {error}; send a valid stain/patches'
             return False, 'no stain map yet (stain/patches)'
         self._status('planning', 'ok', f'planning {part.patch_ids.size} triangles')
         t0 = time.perf_counter()

@@ -294,6 +294,34 @@ def read_part_info(folder: str | os.PathLike) -> dict:
     return info
 
 
+def cell_fit_problems(mesh: PartMesh, views: int = 1, cell: Config | None = None) -> list[str]:
+    """Why the cell cannot hold this part (empty: it can): the part on the holder's flange
+    (cell.yaml grasp) collides with the table, an arm or the holder itself in one of the first
+    ``views`` observation configurations of cell.yaml (the first is the holder's home, where
+    it presents the part), the cleaner at home. Checked with the planner's collision model
+    (core/motion/collision.py), before anything moves; about 0.3-1 s.
+    """
+    from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
+    from cleaning_cell.inprocess import observation_views  # noqa: PLC0415
+
+    cell = cell if cell is not None else load_config('cell.yaml')
+    configs = observation_views(cell)
+    if not 1 <= views <= len(configs):
+        raise ValueError(f'views must be in 1..{len(configs)} (cell.yaml observation.views), '
+                         f'got {views}')
+    collision = CellCollision.from_config(cell, mesh.vertices, mesh.faces)
+    q_cleaner = cell.get_vector('robots.cleaner.home', 7)
+    extent = mesh.bounds[1] - mesh.bounds[0]
+    size = ' x '.join(f'{e:.3f}' for e in extent)
+    problems = []
+    for k in range(views):
+        hits = [p for p in collision.collisions(configs[k], q_cleaner) if 'part' in p]
+        if hits:
+            problems.append(f'at observation view {k} (holder {np.round(configs[k], 2).tolist()}'
+                            f' rad) the part ({size} m) touches: {", ".join(hits)}')
+    return problems
+
+
 def summary(prepared: PreparedPart) -> str:
     """One line describing a prepared part."""
     i = prepared.info
@@ -329,6 +357,11 @@ def main(argv: list[str] | None = None) -> int:
                         help=f'refuse a mesh that would have more faces (default {MAX_FACES:,})')
     parser.add_argument('--force', action='store_true',
                         help='overwrite an existing <out>/<name> folder')
+    parser.add_argument('--check-cell', action='store_true',
+                        help='also refuse a part the cell cannot hold (it collides with the '
+                             'table or an arm where the holder presents it)')
+    parser.add_argument('--views', type=int, default=1,
+                        help='observation views the job uses (for --check-cell; default 1)')
     args = parser.parse_args(argv)
 
     def progress(line: str) -> None:
@@ -350,6 +383,18 @@ def main(argv: list[str] | None = None) -> int:
         print('prepare_part: error: out of memory: use a larger --max-face-area or a lower '
               '--max-faces', file=sys.stderr)
         return 2
+    if args.check_cell:
+        where = prepared.folder if prepared.folder is not None else prepared.mesh.name
+        try:
+            problems = cell_fit_problems(prepared.mesh, args.views)
+        except (ConfigError, ValueError) as exc:
+            print(f'prepare_part: error: {exc}', file=sys.stderr)
+            return 2
+        if problems:
+            print(f'prepare_part: error: {where}: the cell cannot hold this part: '
+                  f'{"; ".join(problems)} (a smaller part, or scale it: --scale)',
+                  file=sys.stderr)
+            return 2
     print(summary(prepared) if 'stain' in prepared.info and 'face_area' in prepared.info
           else f'{prepared.mesh.name}: {prepared.mesh.n_faces} faces -> {prepared.folder}')
     return 0
