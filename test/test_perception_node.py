@@ -216,7 +216,8 @@ def test_parameters_are_validated(graph):
     assert not bad.successful and 'capture_timeout' in bad.reason
     bad = set_one('mesh_file', '/elsewhere.ply')
     assert not bad.successful and 'start-up only' in bad.reason
-    assert set_one('n_clusters', 3).successful
+    # (a change after the first observation is refused, before it it takes effect:
+    # test_bad_input_perception.py)
     assert set_one('n_clusters', 4).successful
     assert proc.alive()
 

@@ -17,6 +17,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
@@ -33,6 +34,11 @@ from cleaning_cell.qos import LATCHED, SENSOR
 from cleaning_cell.tools.prepare_part import node_part_mesh
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
+SATURATED_LEVEL = 250        # a pixel whose every channel is at least this is white (8 bit)
+SATURATED_FRACTION = 0.9     # an image with more such pixels is refused as overexposed
+# start-up parameters with their ranges: (lo, hi, unit); checked in __init__ and on change
+NUMERIC = {'capture_timeout': (0.05, 120.0, 's'), 'frame_timeout': (0.05, 120.0, 's'),
+           'arm_radius': (0.0, 0.5, 'm'), 'n_clusters': (2, 8, 'levels')}
 
 
 def _descriptor(text: str, lo: float | None = None, hi: float | None = None,
@@ -59,9 +65,9 @@ class PerceptionNode(Node):
             'a part mesh (PLY/STL/OBJ, metres); triangle index = patch id'))
         self.declare_parameter('config_file', 'perception.yaml', _descriptor(
             'perception YAML (name in config/ or a path)'))
-        self.declare_parameter('capture_timeout', 5.0, _descriptor(
+        self._declare('capture_timeout', 5.0, _descriptor(
             's to wait for camera/capture to answer', 0.05, 120.0))
-        self.declare_parameter('frame_timeout', 5.0, _descriptor(
+        self._declare('frame_timeout', 5.0, _descriptor(
             's to wait for a frame received after the request', 0.05, 120.0))
         self.declare_parameter('use_capture_service', True, _descriptor(
             'call camera/capture; false: wait for the next published frame'))
@@ -69,9 +75,9 @@ class PerceptionNode(Node):
             'start ICP from holder/tcp_pose x grasp (cell.yaml) when a pose was received'))
         self.declare_parameter('remove_arms', True, _descriptor(
             'drop cloud points near the arms (holder/ and cleaner/joint_states + kinematics)'))
-        self.declare_parameter('arm_radius', 0.085, _descriptor(
+        self._declare('arm_radius', 0.085, _descriptor(
             'm, radius of the capsules around the arm links', 0.0, 0.5))
-        self.declare_parameter('n_clusters', 4, _descriptor(
+        self._declare('n_clusters', 4, _descriptor(
             'N_c: k-means clusters, passes 0 .. N_c - 1', 2, 8, integer=True))
         self.declare_parameter('state_file', '', _descriptor(
             '.npz keeping the memory of earlier observations (first view\'s palette, passes '
@@ -130,16 +136,43 @@ class PerceptionNode(Node):
                                f'({self.mesh.n_faces} triangles), N_c {self._n_clusters()}')
 
     # ------------------------------------------------------------------ parameters
+    def _declare(self, name: str, value, descriptor: ParameterDescriptor) -> None:
+        """Declare a numeric parameter; an integer start-up value of a float parameter
+        (``-p capture_timeout:=3``) is taken as that float; a value of the wrong type or out
+        of range is one ConfigError line (exit 2), not an rclpy traceback."""
+        over = self._parameter_overrides.get(name)
+        if (over is not None and isinstance(value, float)
+                and over.type_ == Parameter.Type.INTEGER):
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE,
+                                                        float(over.value))
+        try:
+            self.declare_parameter(name, value, descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException):
+            got = over.value if over is not None else value
+            lo, hi, unit = NUMERIC[name]
+            kind = 'an integer' if isinstance(value, int) else 'a number'
+            raise ConfigError(f'parameter {name}: value {got!r} refused: must be {kind} in '
+                              f'[{lo}, {hi}] {unit}') from None
+
     def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             if p.name in ('capture_timeout', 'frame_timeout') and not (
-                    isinstance(p.value, float) and 0.05 <= p.value <= 120.0):
+                    isinstance(p.value, (int, float)) and not isinstance(p.value, bool)
+                    and 0.05 <= p.value <= 120.0):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} must be in [0.05, 120] s, '
                                                   f'got {p.value!r}')
             if p.name == 'n_clusters' and not (isinstance(p.value, int) and 2 <= p.value <= 8):
                 return SetParametersResult(successful=False,
                                            reason=f'n_clusters must be in 2..8, got {p.value!r}')
+            if p.name == 'n_clusters' and self.executor is not None:
+                palette = self.observer.palette
+                if palette is not None and p.value != self._n_clusters():
+                    return SetParametersResult(successful=False, reason=(
+                        f'n_clusters is fixed at {self._n_clusters()} since the first '
+                        f'observation: its {len(palette.centres)} colour levels classify every '
+                        'later frame (perception.yaml segmentation.keep_palette); to change '
+                        'it, restart perception without its state_file'))
             if (p.name in ('part', 'part_folder', 'mesh_file', 'config_file', 'state_file')
                     and self.executor is not None):
                 return SetParametersResult(successful=False,
@@ -158,7 +191,7 @@ class PerceptionNode(Node):
                                   self.get_parameter('mesh_file').value,
                                   self.get_parameter('part').value)
         except (MeshError, ValueError, TypeError) as exc:
-            raise ConfigError(f'perception: cannot load the part: {exc}') from None
+            raise ConfigError(f'cannot load the part: {exc}') from None
 
     # ------------------------------------------------------------------ inputs
     def on_image(self, msg: Image) -> None:
@@ -263,6 +296,12 @@ class PerceptionNode(Node):
         if rgb.shape[:2] != (camera.height, camera.width):
             raise ValueError(f'camera/color/image_raw: expected {camera.width}x{camera.height},'
                              f' got {rgb.shape[1]}x{rgb.shape[0]}')
+        white = float((rgb.min(axis=2) >= SATURATED_LEVEL).mean()) if rgb.size else 0.0
+        if white > SATURATED_FRACTION:       # overexposed: every colour level reads as clean
+            raise SegmentationError(
+                f'camera/color/image_raw is saturated: {white:.0%} of the pixels are white '
+                f'(every channel >= {SATURATED_LEVEL}): overexposed camera or lighting; no '
+                'stain can be measured (reduce exposure or light and observe again)')
         prior = None
         if self.get_parameter('use_prior').value and self._holder_pose is not None:
             prior = self.observer.prior_from_flange(
