@@ -5,6 +5,15 @@
 # most max_face_area (the tool tip area bound a_m of §III), and stained by
 # cleaning_cell.core.stain.generate_stain(mesh, n_faces, seed, n_blobs, max_passes).
 # `python -m cleaning_cell.tools.prepare_part --part NAME` writes the prepared mesh + stain.
+# A part from a mesh file instead of a generator (STL/OBJ/PLY; a relative path is taken from
+# this file's folder), checked as `prepare_part --mesh` checks a file (NaN, size in metres,
+# winding, faces wound inwards), subdivided to max_face_area (default the tool tip area):
+#   my_part:
+#     mesh: meshes/my_part.stl
+#     scale: 0.001                     # metres per file unit (a file in millimetres)
+#     max_face_area: 1.0e-5
+#     stain: {n_faces: 500, n_blobs: 3, max_passes: 3, seed: 1}
+#     observation_views: 1
 
 demo_part: demo_bowl                 # the built-in part of the main job
 
