@@ -112,3 +112,13 @@ parts:
     params: {semi_axes: [0.18, 0.14], height: 0.09, skew: 0.15}
     max_face_area: 1.0e-5
     stain: {n_faces: 800, n_blobs: 3, max_passes: 3, seed: 22}
+
+  test_coupon:                       # parameter learning (§VIII): a 200 x 150 mm shallow saddle
+    # One experiment = one straight contact stroke along the coupon's x axis through its centre
+    # (cleaning_cell/core/params/experiment.py); the sim re-applies this stain between
+    # experiments (sim_driver's sim/repaint). One blob over most of the coupon: 2 paint layers
+    # at its core, 1 towards its rim, so a stroke's C_p grades with the removal depth.
+    generator: saddle_panel
+    params: {size: [0.2, 0.15], rise: 0.015, sag: 0.012, skew: 0.3}
+    max_face_area: 1.0e-5
+    stain: {n_faces: 1400, n_blobs: 1, max_passes: 2, seed: 5}

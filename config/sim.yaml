@@ -56,10 +56,24 @@ impedance:                          # the controller model (Sunrise-like Cartesi
   effective_mass: 2.6              # kg; arm + tool apparent mass for the oscillation response
 
 abrasion:                           # SECRET: Preston's law with an efficiency that falls with speed
-  preston_k: 3.2e-8                # m^2/N: dh/dt = -k * p_eff * v * eta(v)
-  critical_speed: 0.15             # m/s; eta(v) = 1 / (1 + (v / v_c)^2): optimum at v = v_c
+  # What parameter learning (§VIII) must find out (cleaning_cell/sim/abrasion.py docstring).
+  # Calibrated so that the default process.yaml parameters remove 1.3x what they removed before
+  # these effects existed (preston_k 3.2e-8, critical_speed 0.15 and none of the factors below),
+  # and the noise is at most 2 sigma: the main job cleans at least as well per pass as before.
+  # A stroke's C_p on test_coupon then peaks inside the bounds in speed, normal force and
+  # frequency (and in stiffness at the resonance ridge), and force / speed too high burns.
+  preston_k: 6.11258249130636e-08  # m^2/N: dh/dt = -k * p_eff * v * eta(v) * factors
+  critical_speed: 0.2              # m/s; eta(v) = 1 / (1 + (v / v_c)^2): optimum at v = v_c
   saturation_pressure: 20000.0     # Pa; p_eff = p / (1 + p / p_sat)
   max_normal_angle_deg: 60.0       # faces turned further from the tool are not touched
+  force_bandwidth: 8.0             # Hz; the force overlay passes |1 / (1 + i f / f_bw)|
+  friction: 0.5                    # mu of the chatter factor 1 / (1 + (mu F_z / (S delta_c))^2)
+  chatter_deflection: 0.008        # m, delta_c
+  loading_speed: 0.012             # m/s; grit loading 1 / (1 + (v_l / v)^2) of the sweep speed v
+  damage_impulse: 1500.0           # N s/m; F_z / v above it burns: 1 / (1 + (F_z / (v D_c))^n)
+  damage_sharpness: 4.0            # n
+  noise: 0.05                      # sigma of each contact path's factor on preston_k (clipped 2 sigma)
+  noise_seed: 7                    # seed of that noise (one draw per contact path)
 
 camera:
   frame_id: camera_color_optical_frame

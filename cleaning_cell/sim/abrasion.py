@@ -1,5 +1,30 @@
 """Abrasion: Preston's law per triangle (removal rate ~ pressure x relative speed), with the normal
-force from a Cartesian impedance model and the oscillation's speed from a driven mass-spring."""
+force from a Cartesian impedance model and the oscillation's speed from a driven mass-spring.
+
+What makes the operation parameters worth learning (§VIII; constants in sim.yaml ``abrasion``,
+read by nothing outside sim/; every one defaults to "no effect"):
+
+- the controller passes a force overlay through a first-order bandwidth ``force_bandwidth``
+  (Hz): the oscillation's displacement falls at high frequency, on top of the arm-tool
+  resonance at sqrt(S / m) / 2 pi (frequency and stiffness interact);
+- relative speed has an efficiency optimum (``critical_speed``): too large an oscillation
+  (amplitude x frequency) wastes it;
+- chatter: a soft lateral stiffness lets the tool stick-slip; removal x 1 / (1 + (mu F_z /
+  (S delta_c))^2) with ``friction`` mu and ``chatter_deflection`` delta_c (m);
+- loading: at a slow sweep the grit clogs with removed paint; removal x 1 / (1 + (v_l / v)^2)
+  with ``loading_speed`` v_l (m/s);
+- damage: too much force at a slow sweep burns the paint into the surface instead of cutting
+  it; removal x 1 / (1 + (F_z / (v D_c))^n) with ``damage_impulse`` D_c (N s/m) and
+  ``damage_sharpness`` n; the triangles touched with F_z / (v D_c) > 1 are marked damaged
+  (ground truth, :attr:`StainState.damaged`);
+- run-to-run noise: every contact path draws its own factor 1 + sigma N(0, 1) (clipped to
+  +-2 sigma) on the Preston coefficient, ``noise`` sigma, from ``noise_seed``.
+
+The process-level factors are fixed when a contact path starts (:meth:`AbrasionModel.
+start_contact`, called from :meth:`AbrasionModel.oscillation_offsets`, which the controller
+evaluates once at the start of every contact path: the driver applies process parameters at the
+start of a path, never in the middle).
+"""
 from __future__ import annotations
 
 import math
@@ -57,9 +82,21 @@ class AbrasionConstants:
     effective_mass: float
     tool_radius: float
     max_normal_angle_deg: float = 60.0
+    force_bandwidth: float = math.inf      # Hz, force-overlay bandwidth of the controller
+    friction: float = 0.0                  # tool-paint friction coefficient mu
+    chatter_deflection: float = math.inf   # m, lateral deflection at which chatter halves removal
+    loading_speed: float = 0.0             # m/s, v_l of the grit-loading factor
+    damage_impulse: float = math.inf       # N s/m, D_c: F_z / v above it burns the paint
+    damage_sharpness: float = 4.0          # n of the damage factor
+    noise: float = 0.0                     # sigma of the per-contact Preston factor
+    noise_seed: int = 0
 
     @classmethod
     def from_config(cls, sim: Config, tool_radius: float) -> AbrasionConstants:
+        def opt(name: str, default: float, lo: float) -> float:
+            field = f'abrasion.{name}'
+            return sim.get_float(field, lo=lo) if sim.has(field) else default
+
         return cls(sim.get_float('abrasion.preston_k', lo=0.0),
                    sim.get_float('abrasion.critical_speed', lo=1e-6),
                    sim.get_float('abrasion.saturation_pressure', lo=1.0),
@@ -67,7 +104,15 @@ class AbrasionConstants:
                    sim.get_float('impedance.max_force', lo=0.0),
                    sim.get_float('impedance.effective_mass', lo=1e-3),
                    tool_radius,
-                   sim.get_float('abrasion.max_normal_angle_deg', 60.0, lo=0.0, hi=90.0))
+                   sim.get_float('abrasion.max_normal_angle_deg', 60.0, lo=0.0, hi=90.0),
+                   opt('force_bandwidth', math.inf, 1e-3),
+                   opt('friction', 0.0, 0.0),
+                   opt('chatter_deflection', math.inf, 1e-9),
+                   opt('loading_speed', 0.0, 0.0),
+                   opt('damage_impulse', math.inf, 1e-9),
+                   opt('damage_sharpness', 4.0, 1.0),
+                   opt('noise', 0.0, 0.0),
+                   sim.get_int('abrasion.noise_seed', 0, lo=0))
 
     @property
     def contact_area(self) -> float:
@@ -81,6 +126,54 @@ class AbrasionModel:
 
     def __init__(self, constants: AbrasionConstants):
         self.c = constants
+        self._rng = np.random.default_rng(constants.noise_seed)
+        #: removal factor of the contact path running now (process efficiency x this path's
+        #: noise draw); 1 until a contact starts
+        self.contact_factor = 1.0
+        #: F_z / (v D_c) of the contact path running now (> 1: it damages the part)
+        self.contact_damage_index = 0.0
+        self.contacts = 0   # contact paths started
+
+    # ------------------------------------------------------------------ process-level factors
+    def lateral_stiffness(self, process: ProcessParams) -> float:
+        """N/m: the stiffness the tool chatters against, the softest in-plane axis the
+        oscillation drives (both x and y when there is no oscillation)."""
+        stiff = {0: process.stiffness_x, 1: process.stiffness_y}
+        if process.oscillation == 'none':
+            return min(stiff.values())
+        axes = [a for a in process.axes if a in stiff]
+        if process.oscillation == 'sine':
+            axes = axes[:1]
+        return min(stiff[a] for a in axes) if axes else min(stiff.values())
+
+    def damage_index(self, process: ProcessParams) -> float:
+        """F_z / (v D_c) (dimensionless): above 1 the path burns the paint into the part."""
+        if not math.isfinite(self.c.damage_impulse):
+            return 0.0
+        return process.normal_force / (max(process.speed, 1e-9) * self.c.damage_impulse)
+
+    def process_efficiency(self, process: ProcessParams) -> float:
+        """Removal factor (0..1] of the process as a whole: chatter x loading x damage."""
+        eff = 1.0
+        if self.c.friction > 0.0 and math.isfinite(self.c.chatter_deflection):
+            s = max(self.lateral_stiffness(process), 1e-9)
+            eff /= 1.0 + (self.c.friction * process.normal_force
+                          / (s * self.c.chatter_deflection)) ** 2
+        if self.c.loading_speed > 0.0:
+            eff /= 1.0 + (self.c.loading_speed / max(process.speed, 1e-9)) ** 2
+        eff /= 1.0 + self.damage_index(process) ** self.c.damage_sharpness
+        return eff
+
+    def start_contact(self, process: ProcessParams) -> float:
+        """A contact path starts with ``process``: draw its noise factor, fix its removal
+        factor (:attr:`contact_factor`) and damage index. Returns the factor."""
+        noise = 1.0
+        if self.c.noise > 0.0:
+            noise = 1.0 + self.c.noise * float(np.clip(self._rng.standard_normal(), -2.0, 2.0))
+        self.contacts += 1
+        self.contact_damage_index = self.damage_index(process)
+        self.contact_factor = self.process_efficiency(process) * noise
+        return self.contact_factor
 
     def commanded_penetration(self, process: ProcessParams) -> float:
         """Setpoint depth below the surface (m): F / S_z, capped at the controller's maximum
@@ -102,13 +195,16 @@ class AbrasionModel:
     def oscillation_amplitude(self, force_amplitude: float, frequency: float, stiffness: float,
                               damping: float) -> float:
         """Displacement amplitude (m) of the tool driven by a sinusoidal force: mass-spring
-        response |F / (S - m w^2 + i c w)|, c = 2 zeta sqrt(S m), capped at max deviation."""
+        response |F / (S - m w^2 + i c w)|, c = 2 zeta sqrt(S m), the force first passed through
+        the controller's bandwidth (|1 / (1 + i f / f_bw)|), capped at max deviation."""
         if force_amplitude <= 0.0 or frequency <= 0.0:
             return 0.0
         m = self.c.effective_mass
         w = 2.0 * math.pi * frequency
         c = 2.0 * damping * math.sqrt(max(stiffness, 0.0) * m)
         denom = math.hypot(stiffness - m * w * w, c * w)
+        if math.isfinite(self.c.force_bandwidth):
+            force_amplitude /= math.hypot(1.0, frequency / self.c.force_bandwidth)
         return min(force_amplitude / denom if denom > 0 else math.inf, self.c.max_deviation)
 
     def oscillation_offsets(self, process: ProcessParams, t: ArrayLike
@@ -116,7 +212,10 @@ class AbrasionModel:
         """(N, 3) tool-frame displacement (m) of the oscillation at times t (N,) s.
 
         sine: first plane axis only; lissajous: both axes, the second a quarter period ahead;
-        a displacement along tool z is left out (it modulates force, not speed)."""
+        a displacement along tool z is left out (it modulates force, not speed). The controller
+        evaluates this once when a contact path starts: it also starts the model's contact
+        (:meth:`start_contact`)."""
+        self.start_contact(process)
         t = np.atleast_1d(np.asarray(t, float))
         out = np.zeros((t.size, 3))
         if process.oscillation == 'none':
@@ -151,6 +250,55 @@ class AbrasionModel:
         p_eff = p / (1.0 + p / self.c.saturation_pressure)
         eta = 1.0 / (1.0 + (speed / self.c.critical_speed) ** 2)
         return self.c.preston_k * p_eff * speed * eta
+
+    def mean_removal_rate(self, process: ProcessParams, n: int = 256) -> float:
+        """Model evaluation (bench, calibration; no motion): the thinning rate (m/s) under the
+        tool, averaged over one oscillation period, for a straight sweep at ``process.speed``
+        along the oscillation's first axis on a flat face at the commanded force (gap 0), times
+        the process efficiency (no noise)."""
+        force = float(self.normal_force(process, 0.0))
+        v = process.speed
+        if process.oscillation == 'none' or process.frequency_x <= 0.0:
+            return self.removal_rate(force, v) * self.process_efficiency(process)
+        period = 1.0 / process.frequency_x
+        if process.oscillation == 'lissajous' and process.frequency_y > 0.0:
+            period = max(period, 1.0 / process.frequency_y) * 4.0
+        t = (np.arange(n) + 0.5) / n * period
+        d = self.oscillation_offsets_pure(process, t)
+        w = np.gradient(d, t, axis=0)
+        w[:, 0] += v
+        u = np.linalg.norm(w[:, :2], axis=1)
+        return float(self.removal_rates(force, u).mean()) * self.process_efficiency(process)
+
+    def removal_rates(self, force: float, speed: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`removal_rate` for an array of speeds (N,) m/s."""
+        u = np.asarray(speed, float)
+        if force <= 0.0:
+            return np.zeros_like(u)
+        p = force / self.c.contact_area
+        p_eff = p / (1.0 + p / self.c.saturation_pressure)
+        eta = 1.0 / (1.0 + (u / self.c.critical_speed) ** 2)
+        return np.where(u > 0.0, self.c.preston_k * p_eff * u * eta, 0.0)
+
+    def stroke_depth(self, process: ProcessParams, lateral: ArrayLike) -> NDArray[np.float64]:
+        """Model evaluation: paint depth (m) one straight stroke removes at ``lateral`` (N,) m
+        from its line: mean rate x dwell 2 sqrt(r^2 - y^2) / v (0 outside the tool face)."""
+        y = np.abs(np.asarray(lateral, float))
+        r = self.c.tool_radius
+        chord = 2.0 * np.sqrt(np.clip(r * r - y * y, 0.0, None))
+        return self.mean_removal_rate(process) * chord / max(process.speed, 1e-9)
+
+    def oscillation_offsets_pure(self, process: ProcessParams, t: ArrayLike
+                                 ) -> NDArray[np.float64]:
+        """:meth:`oscillation_offsets` without starting a contact (evaluation)."""
+        factor, damage, contacts = self.contact_factor, self.contact_damage_index, self.contacts
+        state = self._rng.bit_generator.state
+        try:
+            return self.oscillation_offsets(process, t)
+        finally:
+            self.contact_factor, self.contact_damage_index = factor, damage
+            self.contacts = contacts
+            self._rng.bit_generator.state = state
 
     def footprint(self, centroids: NDArray[np.float64], normals: NDArray[np.float64],
                   candidates: NDArray[np.int64], point: ArrayLike, axis: ArrayLike,
@@ -194,6 +342,9 @@ class StainState:
         if not np.isfinite(h).all() or (h < 0).any():
             raise ValueError('thickness: must be finite and >= 0')
         self.thickness = h.copy()
+        #: ground truth (evaluation only): triangles burnt by a damaging contact (F_z / v too
+        #: high for the paint, see the module docstring)
+        self.damaged = np.zeros(len(h), bool)
         self.model = model
         self.band = float(band)
         self._tree = cKDTree(self.centroids)
@@ -203,12 +354,15 @@ class StainState:
     def abrade(self, point: ArrayLike, axis: ArrayLike, force: float, speed: float,
                dt: float) -> int:
         """Thin the triangles under the tool face at ``point`` (3,) with tool axis (3,), both
-        in the part frame, for dt s at normal force (N) and relative speed (m/s). Returns the
-        number of triangles touched."""
-        rate = self.model.removal_rate(force, speed)
+        in the part frame, for dt s at normal force (N) and relative speed (m/s), times the
+        running contact's factor (:attr:`AbrasionModel.contact_factor`). Returns the number
+        of triangles touched."""
+        rate = self.model.removal_rate(force, speed) * self.model.contact_factor
         cand = np.asarray(self._tree.query_ball_point(np.asarray(point, float), self._radius),
                           np.int64)
         ids = self.model.footprint(self.centroids, self.normals, cand, point, axis, self.band)
+        if ids.size and self.model.contact_damage_index > 1.0:
+            self.damaged[ids] = True
         if ids.size and rate > 0.0:
             h = self.thickness[ids]
             if (h > 0).any():
