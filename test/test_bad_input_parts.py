@@ -272,19 +272,52 @@ def test_a_parts_yaml_entry_from_a_mesh_file(tmp_path):
 
 
 def test_a_node_refuses_a_bad_folder_at_start_up_in_one_line(tmp_path):
-    """setup_planner and perception with a NaN vertex in part_folder: one line, exit 2."""
+    """Every node taking part_folder, with a NaN vertex in it: one line naming the file,
+    exit 2 (the same loader everywhere)."""
     folder = folder_of(tmp_path, dome())
     mesh, _ = load_prepared(folder)
     v = np.array(mesh.vertices)
     v[3, 1] = np.nan
     save_mesh(PartMesh(v, mesh.faces, mesh.name), folder / 'mesh.ply')
-    for node in ('setup_planner', 'perception'):     # (conftest isolates the ROS domain)
+    for node in ('setup_planner', 'perception', 'sim_driver', 'trajectory_generator'):
         res = subprocess.run([sys.executable, '-m', f'cleaning_cell.nodes.{node}', '--ros-args',
                               '-p', f'part_folder:={folder}'], capture_output=True, text=True,
                              timeout=120)
         assert res.returncode == 2, (res.stdout, res.stderr)
-        lines = [s for s in res.stderr.splitlines() if s.strip()]
+        lines = [s for s in res.stderr.splitlines()
+                 if s.strip() and not s.startswith('pybullet build time')]   # its banner
         assert len(lines) == 1, lines
         assert lines[0].startswith(f'{node}: ') and f'{node}: {node}:' not in lines[0]
         assert f'{folder / "mesh.ply"}: vertex 3 is not finite' in lines[0]
         assert 'Traceback' not in res.stdout + res.stderr
+
+
+# ------------------------------------------------------------------ a part the cell cannot hold
+
+def test_a_part_the_cell_cannot_hold_is_refused_with_the_reason(tmp_path, capfd):
+    assert pp.cell_fit_problems(dome()) == []
+    d = dome()
+    save_mesh(PartMesh(d.vertices * 4, d.faces), tmp_path / 'big.stl')    # 1.2 x 0.96 m
+    line = one_line_error(['--mesh', str(tmp_path / 'big.stl'), '--out', str(tmp_path / 'o'),
+                           '--max-face-area', '1', '--check-cell'], capfd)
+    assert f'{tmp_path / "o" / "big"}: the cell cannot hold this part: at observation view 0' \
+        in line
+    assert 'the part (1.200 x 0.960 x 0.280 m) touches: ' in line and 'table / part' in line
+
+
+def test_run_job_refuses_a_bad_mesh_before_any_node_starts(tmp_path):
+    """run_job.sh --mesh: prepare_part's checks run first; nothing starts on a bad part."""
+    d = dome()
+    save_mesh(PartMesh(d.vertices * 1000, d.faces), tmp_path / 'dome_mm.stl')
+    out = tmp_path / 'job'
+    res = subprocess.run(['bash', 'scripts/run_job.sh', '--mesh', str(tmp_path / 'dome_mm.stl'),
+                          '--out', str(out)], capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert res.returncode == 2, res.stdout + res.stderr
+    last = res.stderr.strip().splitlines()[-1]
+    assert 'dome_mm.stl: bounding box [300, 240, 70]' in last and 'in millimetres' in last
+    assert not list((out / 'logs').glob('*.log'))              # no node was started
+    res = subprocess.run(['bash', 'scripts/run_job.sh', '--mesh', 'a.stl', '--part', 'demo_bowl',
+                          '--out', str(out)], capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert res.returncode == 2 and 'give one of --part, --mesh, --part-folder' in res.stderr
