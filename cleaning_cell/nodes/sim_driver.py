@@ -72,6 +72,7 @@ class SimDriver(Node):
         sim_cfg = load_config('sim.yaml')
         self._declare_parameters(cell_cfg, sim_cfg)
         self.sim = self._build_sim(cell_cfg, sim_cfg)
+        self._paint = self.sim.thickness()   # the part's own stain: what sim/repaint re-applies
         self._state_file = self.get_parameter('state_file').value
         self._state_lock = threading.Lock()
         self.state_write_time = 0.0     # s, the last state file write
@@ -106,6 +107,8 @@ class SimDriver(Node):
                                      COMMAND)
         self.create_subscription(Path, 'cleaner/contact_path', self.on_contact_path, COMMAND)
         self.create_service(Trigger, 'camera/capture', self.on_capture)
+        # sim only (parameter learning's fresh coupon): re-apply the part's stain
+        self.create_service(Trigger, 'sim/repaint', self.on_repaint)
         # its own callback group (and executor thread): a stop is answered at once, also while
         # a camera frame is being rendered and published
         self.create_service(Trigger, 'driver/stop', self.on_stop,
@@ -453,6 +456,29 @@ class SimDriver(Node):
             response.success = True
         except Exception as exc:  # noqa: BLE001 - report, keep running
             response.success, response.message = False, f'capture failed: {exc!r}'
+        return response
+
+    def on_repaint(self, request, response):
+        """Sim only: re-apply the part's stain (its parts.yaml / prepared stain, as at start);
+        refused while a command runs or waits. The stain texture, the ground truth and the
+        state file follow."""
+        with self._lock:
+            busy = self._active is not None or not self._queue.empty()
+        if busy:
+            response.success = False
+            response.message = 'busy: a command is running or queued; repaint after it'
+            return response
+        with self.sim.lock:
+            self.sim.stain.thickness[:] = self._paint
+            self.sim.stain.damaged[:] = False
+            self.sim.stain.version += 1
+        with self._gt_lock:
+            self._gt_dirty = True
+        self.persist()
+        self.publish_ground_truth()
+        response.success = True
+        response.message = (f'repainted: {int((self._paint > 0).sum())} triangles, '
+                            f'{float(self._paint.max(initial=0.0)):.2e} m thickest')
         return response
 
     def publish_ground_truth(self) -> None:
