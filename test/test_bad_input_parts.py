@@ -321,3 +321,17 @@ def test_run_job_refuses_a_bad_mesh_before_any_node_starts(tmp_path):
                           '--out', str(out)], capture_output=True, text=True, timeout=300,
                          cwd=Path(__file__).resolve().parents[1])
     assert res.returncode == 2 and 'give one of --part, --mesh, --part-folder' in res.stderr
+
+
+def test_the_reach_check_says_when_the_cleaner_reaches_nothing():
+    import copy
+
+    from cleaning_cell.config import Config, load_config
+    reach, n = pp.cell_reach(dome(), n_faces=100, time_limit=3.0)
+    assert reach > 0.5 and n > 0
+    data = copy.deepcopy(load_config('planner.yaml').section('setup_planner.ros__parameters')
+                         .data)
+    data['space']['region_xyz'] = [5.0, 5.0, 0.0]                # out of both arms' reach
+    t0 = time.perf_counter()
+    reach, n = pp.cell_reach(dome(), Config(data, 'far'), n_faces=100, time_limit=2.0)
+    assert reach == 0.0 and n > 0 and time.perf_counter() - t0 < 6.0

@@ -322,6 +322,25 @@ def cell_fit_problems(mesh: PartMesh, views: int = 1, cell: Config | None = None
     return problems
 
 
+def cell_reach(mesh: PartMesh, planner: Config | None = None, cell: Config | None = None,
+               n_faces: int = 300, time_limit: float = 5.0) -> tuple[float, int]:
+    """How much of the part the cleaning arm can reach at all: the fraction of ``n_faces``
+    faces spread over the part (every k-th) that some setup of the planner's space reaches
+    with the tool axis near the normal, the holder presenting it (the setup planner's own
+    sampling, stopped after ``time_limit`` s). Returns (fraction, setups evaluated)."""
+    from cleaning_cell.core.setup_planning import Part, SetupPlanner  # noqa: PLC0415
+
+    cell = cell if cell is not None else load_config('cell.yaml')
+    if planner is None:
+        planner = load_config('planner.yaml').section('setup_planner.ros__parameters')
+    ids = np.unique(np.linspace(0, mesh.n_faces - 1, min(n_faces, mesh.n_faces)).astype(int))
+    part = Part(mesh, ids, np.ones(ids.size, np.int64), np.asarray(mesh.face_areas)[ids])
+    pl = SetupPlanner.from_config(planner, cell)
+    import time  # noqa: PLC0415
+    cands = pl.candidates_for(part, time.perf_counter() + time_limit)
+    return float(cands.covered.mean()) if ids.size else 0.0, int(cands.n_rfc)
+
+
 def summary(prepared: PreparedPart) -> str:
     """One line describing a prepared part."""
     i = prepared.info
@@ -395,6 +414,19 @@ def main(argv: list[str] | None = None) -> int:
                   f'{"; ".join(problems)} (a smaller part, or scale it: --scale)',
                   file=sys.stderr)
             return 2
+        try:
+            reach, n = cell_reach(prepared.mesh)
+        except (ConfigError, ValueError) as exc:
+            print(f'prepare_part: error: {exc}', file=sys.stderr)
+            return 2
+        if reach == 0.0:
+            print(f'prepare_part: error: {where}: the cell cannot reach this part: the cleaning '
+                  f'arm reaches none of its faces from any of the {n} part poses sampled in '
+                  'planner.yaml space (a larger part, or another grasp in cell.yaml)',
+                  file=sys.stderr)
+            return 2
+        progress(f'{prepared.mesh.name}: the cell holds it; the cleaning arm reaches '
+                 f'{reach:.0%} of its faces (a sample of them, from {n} part poses)')
     print(summary(prepared) if 'stain' in prepared.info and 'face_area' in prepared.info
           else f'{prepared.mesh.name}: {prepared.mesh.n_faces} faces -> {prepared.folder}')
     return 0
