@@ -107,8 +107,13 @@ def to_plain(msg, max_array: int | None = None):
     """A message as plain Python data (dicts, lists, numbers, strings), the shape ``ros2 topic
     echo`` prints; arrays longer than ``max_array`` are cut with a '...' note."""
     if hasattr(msg, 'get_fields_and_field_types'):
-        return {f: to_plain(getattr(msg, f), max_array)
-                for f in msg.get_fields_and_field_types()}
+        out = {}
+        for f, ftype in msg.get_fields_and_field_types().items():
+            v = getattr(msg, f)
+            if ftype == 'octet' and isinstance(v, (bytes, bytearray)) and len(v) == 1:
+                v = v[0]                                  # a `byte` field: its number
+            out[f] = to_plain(v, max_array)
+        return out
     if isinstance(msg, (bytes, bytearray)):
         msg = list(msg)
     if hasattr(msg, 'tolist') and not isinstance(msg, (str, bytes)):
