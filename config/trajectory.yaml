@@ -17,6 +17,10 @@ segments:
   min_length: 0.02            # m; shorter contact segments are dropped (and reported)
   normal_window: 5            # waypoints averaged for the tool axis (smoothed normal)
   tilt_margin: 0.8            # tool axis kept within this x tilt tolerance of the face normal
+  tool_side_depth: 0.005      # m; part surface allowed this far behind the tool face inside the
+                              # tool's cylinder (curvature and tilt under the disc); deeper = the
+                              # tool's side touches (checked also with the overlay's F / S shift)
+  tool_side_margin: 0.001     # m added to the tool radius for that check
 
 ik:
   position_tol: 2.0e-4        # m

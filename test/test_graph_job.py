@@ -21,7 +21,8 @@ def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
     log = res.stdout + res.stderr
     assert res.returncode == 0, log[-4000:]
     # five node processes, each with its own log, all stopped cleanly (run_job names any other)
-    logs = sorted(p.name for p in (out / 'logs').glob('*.log') if not p.name.startswith('py'))
+    logs = sorted(p.name for p in (out / 'logs').glob('*.log')
+                  if not p.name.startswith('py') and p.name != 'recorder.log')
     assert logs == ['cell_manager.log', 'perception.log', 'setup_planner.log',
                     'sim_driver.log', 'trajectory_generator.log']
     assert 'exited' not in res.stderr and 'Traceback' not in log, log[-4000:]
@@ -41,3 +42,7 @@ def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
     report = (out / 'report.md').read_text()
     assert report.startswith('# Cleaning job report: demo_bowl_single')
     assert '## Passes' in report and (out / 'camera.png').stat().st_size > 10_000
+    # the evaluation columns from ground_truth/*: the observed pose against the true one
+    rows = [ln for ln in report.splitlines() if ln.startswith('| 0 | 0 |')]
+    err_mm, err_deg = (float(v) for v in rows[0].split('|')[-2].split('/'))
+    assert 0.0 <= err_mm < 10.0 and 0.0 <= err_deg < 5.0, rows[0]

@@ -4,6 +4,7 @@ import pytest
 from meshes import flat_grid
 from numpy.testing import assert_allclose, assert_array_equal
 
+from cleaning_cell.core.mesh import PartMesh
 from cleaning_cell.core.pass_planner import PassPlanner
 from cleaning_cell.core.raster import RasterLine
 from cleaning_cell.core.robots import load_robot
@@ -209,3 +210,39 @@ def test_plan_setup_plans_nested_passes(bowl_planner):
     assert_array_equal(plans[1].target_ids, np.sort(ids[passes >= 2]))
     assert plans[1].coverage.target_area < plans[0].coverage.target_area
     assert all(p.coverage.coverage >= 0.99 for p in plans)
+
+
+def _floor_and_wall() -> PartMesh:
+    """The flat grid (z = 0, 0.3 x 0.2 m) and a wall standing at x = 0.10 (0.005 m grid, up to
+    z = 0.05)."""
+    floor = flat_grid(30, 20, 0.01)
+    ys, zs = np.arange(-0.1, 0.1001, 0.005), np.arange(0.0, 0.0501, 0.005)
+    Y, Z = np.meshgrid(ys, zs, indexing='ij')
+    wall = np.stack([np.full(Y.size, 0.10), Y.ravel(), Z.ravel()], axis=1)
+    idx = np.arange(len(wall)).reshape(len(ys), len(zs)) + len(floor.vertices)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    faces = np.concatenate([floor.faces, np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    return PartMesh(np.concatenate([floor.vertices, wall]), faces, 'floor_and_wall')
+
+
+def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
+    from cleaning_cell.core.oscillation import ProcessParameters
+
+    mesh = _floor_and_wall()
+    xs = np.array([0.0, 0.07, 0.074, 0.077, 0.08, 0.09])
+    frames = tool_frames(np.stack([xs, np.zeros(6), np.zeros(6)], 1), np.tile([0, 0, 1.0], (6, 1)),
+                         [1.0, 0.0, 0.0])
+    assert_allclose(frames[:, :3, 0], np.tile([1.0, 0, 0], (6, 1)))  # x (the overlay) at the wall
+    planner = PassPlanner(mesh, load_robot('cleaner'))
+    s = planner.settings
+    assert (s.tool_radius, s.tool_side_margin, s.tool_side_depth) == (0.02, 0.001, 0.005)
+    # radius 20 mm + 1 mm margin, the tool also shifted 4 mm (20 N / 5000 N/m) along x both
+    # ways: the wall is met from 25 mm off; the floor under the disc (z = 0) never counts
+    assert planner.tool_side_clear(frames).tolist() == [True, True, True, False, False, False]
+    turned = frames @ make_transform((0, 0, 0), (0, 0, np.pi / 2))   # the overlay along the wall
+    assert planner.tool_side_clear(turned).tolist() == [True, True, True, True, False, False]
+    calm = PassPlanner(mesh, load_robot('cleaner'),
+                       process=ProcessParameters(oscillation='none', amplitude_x=0.0,
+                                                 amplitude_y=0.0))
+    assert calm.tool_side_clear(frames).tolist() == [True, True, True, True, False, False]

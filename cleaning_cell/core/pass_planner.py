@@ -72,6 +72,10 @@ class TrajectorySettings:
     min_coverage: float = 0.99
     touch_up_rounds: int = 2
     max_dabs: int = 20
+    tool_radius: float = 0.02
+    tool_length: float = 0.10
+    tool_side_depth: float = 0.005
+    tool_side_margin: float = 0.001
 
     @property
     def joint_speed(self) -> NDArray[np.float64]:
@@ -133,7 +137,11 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         velocity_scale=traj.get_float('motion.velocity_scale', lo=0.01, hi=1.0),
         min_coverage=traj.get_float('coverage.min_coverage', lo=0.0, hi=1.0),
         touch_up_rounds=traj.get_int('coverage.touch_up_rounds', lo=0, hi=2),
-        max_dabs=traj.get_int('coverage.max_dabs', lo=0, hi=1000))
+        max_dabs=traj.get_int('coverage.max_dabs', lo=0, hi=1000),
+        tool_radius=0.5 * d,
+        tool_length=cell.get_float('tool.length', lo=1e-3, hi=1.0),
+        tool_side_depth=traj.get_float('segments.tool_side_depth', lo=0.0, hi=0.05),
+        tool_side_margin=traj.get_float('segments.tool_side_margin', lo=0.0, hi=0.05))
 
 
 def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
@@ -268,6 +276,7 @@ class PassPlanner:
         self.projector = SurfaceProjector(mesh)
         self.ik = PathIk(cleaner, self.settings.track)
         self._centroid_tree = cKDTree(mesh.face_centroids)
+        self._vertex_tree = cKDTree(mesh.vertices)
         self._T_base_world = invert(cleaner.T_world_base)
         #: tilt allowed from the face normal when the smoothed normal is out of reach
         self.cone = max(0.0, self.settings.tilt_tolerance - 2.0 * self.settings.track.axis_tol)
@@ -434,6 +443,7 @@ class PassPlanner:
             track = self.ik.track(T_b, q_prev, skip=skip)
             if seg.is_dab and (track.new_branch[1:].any() or not track.ok.all()):
                 track = self.ik.track_best(T_b, skip=skip, first=track)
+            track.ok &= self.tool_side_clear(seg.frames)
             if self.contact_valid is not None:     # the arm, not only the tool tip, is clear
                 track.ok &= np.array([self.contact_valid(q) for q in track.q])
             ranges, dropped = split_ranges(track.ok, track.new_branch, seg.arc_length,
@@ -448,6 +458,38 @@ class PassPlanner:
                 contacts.append(Motion('contact', q, times, T_w, piece))
                 q_prev = q[-1]
         return contacts, failed
+
+    def tool_side_clear(self, frames: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N,) True where the tool body at the tool frames (N, 4, 4) (part frame, z into the
+        part) stays clear of the part while it scrubs: no part vertex inside the tool cylinder
+        (radius + ``tool_side_margin``) deeper than ``tool_side_depth`` behind the tool face,
+        with the tool where the frame puts it and shifted by the oscillation overlay's
+        quasi-static displacement (F / S, both ways along each oscillating axis). A concave
+        wall or a rim next to the footprint otherwise touches the tool's side (the driver
+        aborts such a path)."""
+        s = self.settings
+        frames = np.asarray(frames, float).reshape(-1, 4, 4)
+        amp = np.asarray(self.process.displacement_amplitudes(), float)
+        shifts = [np.zeros(3)] + [sign * amp[a] * np.eye(3)[a] for a in range(3)
+                                  if amp[a] > 0 for sign in (1.0, -1.0)]
+        radius = s.tool_radius + s.tool_side_margin
+        reach = float(np.hypot(s.tool_length / 2, radius)) + float(amp.max(initial=0.0))
+        R, tips = frames[:, :3, :3], frames[:, :3, 3]
+        axes = R[:, :, 2]
+        ok = np.ones(len(frames), bool)
+        for k, ids in enumerate(self._vertex_tree.query_ball_point(
+                tips - axes * (s.tool_length / 2), reach)):
+            if not ids:
+                continue
+            local = (self.mesh.vertices[ids] - tips[k]) @ R[k]      # tool frame, undisplaced
+            for shift in shifts:
+                d = local - shift
+                r = np.hypot(d[:, 0], d[:, 1])
+                if np.any((d[:, 2] < -s.tool_side_depth) & (d[:, 2] >= -s.tool_length)
+                          & (r <= radius)):
+                    ok[k] = False
+                    break
+        return ok
 
     def _adapt_axes(self, seg: ContactSegment, T_base_part: NDArray) -> NDArray[np.bool_] | None:
         """Tilt the segment's tool axes (inside the cone) where the fast reachability says the

@@ -43,6 +43,7 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
+from cleaning_cell.core.transforms import rotation_angle
 from cleaning_cell.inprocess import part_views
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
@@ -85,7 +86,8 @@ class DdsCell:
         self.cond = threading.Condition()
         self.patches, self.perf, self.pose = (Latest(self.cond) for _ in range(3))
         self.setups, self.assign, self.planner_status = (Latest(self.cond) for _ in range(3))
-        self.gt_stain = Latest(self.cond)
+        self.gt_stain, self.gt_pose = Latest(self.cond), Latest(self.cond)
+        self._seen_pose: np.ndarray | None = None     # (4, 4) the last part/pose observed
         self.results: dict[str, dict] = {}
         self.abort = threading.Event()
         for topic, typ, cb in (('stain/patches', PointCloud2, self.patches),
@@ -94,7 +96,8 @@ class DdsCell:
                                ('plan/setups', PoseArray, self.setups),
                                ('plan/assignment', PointCloud2, self.assign),
                                ('setup_planner/status', DiagnosticStatus, self.planner_status),
-                               ('ground_truth/stain', PointCloud2, self.gt_stain)):
+                               ('ground_truth/stain', PointCloud2, self.gt_stain),
+                               ('ground_truth/part_pose', PoseStamped, self.gt_pose)):
             node.create_subscription(typ, topic, cb, LATCHED, callback_group=group)
         node.create_subscription(String, 'trajectory/result', self._on_result, COMMAND,
                                  callback_group=group)
@@ -305,6 +308,7 @@ class DdsCell:
         values = cv.values_from_diagnostic(perf)
         area = float(np.asarray(f['area'], float)[stained].sum())
         self._seen_ids = np.sort(np.asarray(f['triangle_id'], np.int64)[stained])
+        self._seen_pose = cv.matrix_from_pose(pose.pose)
         return Seen(int(stained.sum()), area, float(values.get('C_p', values.get('c_p', 0.0))),
                     cv.matrix_from_pose(pose.pose).tolist(), res.message)
 
@@ -376,7 +380,14 @@ class DdsCell:
         if msg is None:
             return {}
         f = cv.fields_from_pointcloud2(msg, ['triangle_id', 'passes'])
-        return {'ground_truth_passes': np.asarray(f['passes'], float)}
+        out = {'ground_truth_passes': np.asarray(f['passes'], float)}
+        true_pose = self.gt_pose.msg
+        if true_pose is not None and self._seen_pose is not None:
+            T_true, T_seen = cv.matrix_from_pose(true_pose.pose), self._seen_pose
+            out['pose_error_mm'] = float(np.linalg.norm(T_seen[:3, 3] - T_true[:3, 3]) * 1000)
+            out['pose_error_deg'] = float(np.degrees(rotation_angle(T_seen[:3, :3],
+                                                                    T_true[:3, :3])))
+        return out
 
 
 class CellManager(Node):

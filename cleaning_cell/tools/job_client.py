@@ -31,10 +31,12 @@ def evaluation_from_gt(ev: dict, areas: np.ndarray, volume0: float) -> dict:
     if p.shape != areas.shape:
         return {}
     needs, trace = p >= 0.5, p > 0.05
-    return {'faces_needing_a_pass': int(needs.sum()),
-            'area_needing_a_pass_cm2': float(areas[needs].sum() * 1e4),
-            'area_with_traces_cm2': float(areas[trace].sum() * 1e4),
-            'paint_volume_left': float((p * areas).sum()) / volume0 if volume0 > 0 else 0.0}
+    out = {'faces_needing_a_pass': int(needs.sum()),
+           'area_needing_a_pass_cm2': float(areas[needs].sum() * 1e4),
+           'area_with_traces_cm2': float(areas[trace].sum() * 1e4),
+           'paint_volume_left': float((p * areas).sum()) / volume0 if volume0 > 0 else 0.0}
+    out.update({k: float(ev[k]) for k in ('pose_error_mm', 'pose_error_deg') if k in ev})
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--job-folder', default=None, help='the cell_manager job_folder '
                     '(default: OUT/job)')
     ap.add_argument('--part', default=None, help='part name (parts.yaml) for the report')
+    ap.add_argument('--part-folder', default=None, help='a prepared part folder '
+                    '(prepare_part) for the report, instead of --part')
     ap.add_argument('--timeout', type=float, default=900.0, help='s for the whole job')
     ap.add_argument('--startup-timeout', type=float, default=90.0,
                     help='s to wait for the nodes to come up')
@@ -126,12 +130,14 @@ def main(argv: list[str] | None = None) -> int:
                 with lock:
                     if status.get('phase') in ('done', 'error'):
                         break
-            write(out, folder, args.part, images, lines, time.monotonic() - t0, say)
+            write(out, folder, args.part_folder or args.part, images, lines,
+                  time.monotonic() - t0, say)
             say(f'stopped: the job did not end within {args.timeout:g} s')
             return 1
         for _ in range(10):                  # the last debug image may still be on its way
             rclpy.spin_once(node, timeout_sec=0.05)
-        code = write(out, folder, args.part, images, lines, time.monotonic() - t0, say)
+        code = write(out, folder, args.part_folder or args.part, images, lines,
+                     time.monotonic() - t0, say)
     except (KeyboardInterrupt, ExternalShutdownException):
         say('interrupted')
         code = 130
@@ -145,14 +151,22 @@ def write(out: Path, folder: Path, part: str | None, images, lines, wall: float,
     """The report from the saved job state; 0 clean, 1 stopped early."""
     from cleaning_cell.core.job.sequencer import JobStore  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
-    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
+        build_part,
+        demo_part_name,
+        load_prepared_part,
+    )
 
     state = JobStore(folder).load()
     if state is None:
         say(f'no job state in {folder}')
         return 2
     name = part or state['settings'].get('part') or demo_part_name()
-    prepared = build_part(name)
+    if (Path(name) / 'part.json').is_file():      # a prepared part folder (--part-folder)
+        prepared = load_prepared_part(name)
+        name = prepared.mesh.name
+    else:
+        prepared = build_part(name)
     areas = np.asarray(prepared.mesh.face_areas)
     volume0 = float((prepared.stain * areas).sum())
     for o in state['observations']:
