@@ -32,6 +32,7 @@ from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError
 SCHEMA = 'cleaning_cell/param_campaign'
 VERSION = 1
 OBJECTIVES = ('c_p', 'rate')
+DEFAULT_STROKE = StrokeSpec()
 
 
 class CampaignError(RuntimeError):
@@ -145,7 +146,7 @@ class ExperimentRunner(Protocol):
 
 
 def _now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds')
 
 
 class Campaign:
@@ -157,7 +158,7 @@ class Campaign:
     """
 
     def __init__(self, path: str | os.PathLike | None, space: ParameterSpace,
-                 settings: CampaignSettings, stroke: StrokeSpec = StrokeSpec(),
+                 settings: CampaignSettings, stroke: StrokeSpec = DEFAULT_STROKE,
                  part: str = 'test_coupon'):
         self.path = Path(path) if path is not None else None
         self.space, self.settings, self.stroke, self.part = space, settings, stroke, part
@@ -175,7 +176,7 @@ class Campaign:
 
     @classmethod
     def open(cls, path: str | os.PathLike, space: ParameterSpace, settings: CampaignSettings,
-             stroke: StrokeSpec = StrokeSpec(), part: str = 'test_coupon') -> Campaign:
+             stroke: StrokeSpec = DEFAULT_STROKE, part: str = 'test_coupon') -> Campaign:
         """A new campaign at ``path``, or the one saved there (resumed).
 
         Raises:
@@ -233,11 +234,13 @@ class Campaign:
 
     def data(self, objective: str | None = None) -> tuple[NDArray[np.float64],
                                                            NDArray[np.float64]]:
-        """(U (n, d) unit-cube inputs, y (n,)) of the experiments (C_p, or the objective)."""
+        """(U (n, d) unit-cube inputs, y (n,)) of the experiments (C_p, or the objective);
+        a stroke the driver refused before moving tells nothing of the parameters: left out."""
         key = objective or 'c_p'
-        X = np.array([[e['x'][n] for n in self.space.names] for e in self.experiments],
+        used = [e for e in self.experiments if e.get('outcome') != 'refused']
+        X = np.array([[e['x'][n] for n in self.space.names] for e in used],
                      float).reshape(-1, self.space.dim)
-        y = np.array([float(e[key]) for e in self.experiments], float)
+        y = np.array([float(e[key]) for e in used], float)
         return self.space.to_unit(X), y
 
     def fit(self) -> tuple[PerformanceGP, PerformanceGP | None]:
@@ -320,15 +323,19 @@ class Campaign:
         ok = [i for i, e in enumerate(self.experiments) if e.get('outcome') == 'succeeded']
         if not ok:
             raise CampaignError('no successful experiment in the campaign: nothing learned')
-        U, y = self.data('c_p')
-        if len(self.experiments) >= 2:
+        X = np.array([[self.experiments[i]['x'][n] for n in self.space.names] for i in ok],
+                     float)
+        U = self.space.to_unit(X)
+        if len(self.data('c_p')[1]) >= 2:
             gp, gp_obj = self.fit()
             model = gp_obj or gp
-            mean, std = model.predict(U[ok])
-            mu_cp, sd_cp = gp.predict(U[ok])
+            mean, _ = model.predict(U)
+            mu_cp, sd_cp = gp.predict(U)
         else:
-            mean, std = y[ok], np.zeros(len(ok))
-            mu_cp, sd_cp = mean, std
+            key = 'c_p' if self.settings.objective == 'c_p' else 'rate'
+            mean = np.array([self.experiments[i][key] for i in ok], float)
+            mu_cp = np.array([self.experiments[i]['c_p'] for i in ok], float)
+            sd_cp = np.zeros(len(ok))
         j = int(np.argmax(mean))
         e = self.experiments[ok[j]]
         x = np.array([e['x'][n] for n in self.space.names])

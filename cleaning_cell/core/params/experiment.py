@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from cleaning_cell.core.job.ports import CommandResult
+from cleaning_cell.core.oscillation import ProcessParameters
 
 
 class ExperimentError(RuntimeError):
@@ -130,3 +134,93 @@ def stroke_poses(vertices: ArrayLike, faces: ArrayLike, T_world_part: ArrayLike,
         out[k, :3, 3] = p
         out[k, 3, 3] = 1.0
     return out
+
+
+# ---------------------------------------------------------------------- one experiment, any cell
+
+class CouponCell(Protocol):
+    """What an experiment needs of a cell (DDS clients of the driver and perception, or the
+    in-process sim): each call blocks until done."""
+
+    def repaint(self) -> str:
+        """Fresh paint on the coupon (sim: ``sim/repaint``; a real cell: an operator)."""
+        ...
+
+    def home_cleaner(self) -> CommandResult:
+        """Move the cleaning arm out of the camera's view (its home)."""
+        ...
+
+    def observe(self) -> tuple[NDArray[np.float64], NDArray[np.int64], float]:
+        """(T_world_part (4, 4), passes (F,) per triangle, perception's own C_p). Raises
+        ExperimentError with perception's reason."""
+        ...
+
+    def stroke(self, times: NDArray[np.float64], poses: NDArray[np.float64],
+               process: ProcessParameters) -> CommandResult:
+        """One contact path with these process parameters."""
+        ...
+
+
+class StrokeExperiment:
+    """The ExperimentRunner of a campaign: per experiment repaint, clear the view, observe,
+    one timed stroke along ``spec`` with the candidate parameters, clear the view, observe,
+    C_p over the stroke's region (module docstring).
+
+    Perception may refuse a frame (a poor fit on a noisy frame happens about once in tens of
+    frames of the coupon): an observation is tried ``observe_attempts`` times before the
+    experiment fails (the retries are recorded).
+
+    Args:
+        cell: the CouponCell; vertices (V, 3), faces (F, 3): the coupon mesh (part frame);
+        spec: the stroke; observe_attempts: tries per observation (>= 1).
+    """
+
+    def __init__(self, cell: CouponCell, vertices: ArrayLike, faces: ArrayLike,
+                 spec: StrokeSpec | None = None, observe_attempts: int = 3):
+        v = np.asarray(vertices, float)
+        f = np.asarray(faces, np.int64)
+        spec = spec or StrokeSpec()
+        self.cell, self.vertices, self.faces, self.spec = cell, v, f, spec
+        self.observe_attempts = max(1, int(observe_attempts))
+        self.retries: list[str] = []
+        tri = v[f]
+        self.centroids = tri.mean(axis=1)
+        self.areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                          axis=1)
+        self.region = region_mask(self.centroids, spec)
+
+    def _observe(self):
+        for k in range(self.observe_attempts):
+            try:
+                return self.cell.observe()
+            except ExperimentError as exc:
+                if k + 1 == self.observe_attempts:
+                    raise ExperimentError(f'{exc} ({self.observe_attempts} attempts)') from None
+                self.retries.append(str(exc))
+        raise AssertionError('unreachable')
+
+    def run(self, process: ProcessParameters):
+        from cleaning_cell.core.params.campaign import ExperimentResult  # noqa: PLC0415
+
+        msg = self.cell.repaint()
+        res = self.cell.home_cleaner()
+        if not res.ok:
+            raise ExperimentError(f'cleaner home before the stroke: {res.outcome}: {res.reason}')
+        self.retries = []
+        T0, before, _ = self._observe()
+        poses = stroke_poses(self.vertices, self.faces, T0, self.spec)
+        seg = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+        times = np.concatenate([[0.0], np.cumsum(seg)]) / process.speed
+        stroke = self.cell.stroke(times, poses, process)
+        res = self.cell.home_cleaner()
+        if not res.ok:
+            raise ExperimentError(f'cleaner home after the stroke: {res.outcome}: {res.reason}')
+        _, after, cp_perception = self._observe()
+        perf = stroke_performance(self.region, self.areas, before, after)
+        duration = float(stroke.values.get('contact_time', times[-1])) if stroke.ok else 0.0
+        return ExperimentResult(perf.c_p, stroke.outcome, stroke.reason, duration, perf.a0,
+                                perf.a1, {'perception_c_p': float(cp_perception),
+                                          'peak_force': float(stroke.peak_force),
+                                          'region_triangles': perf.n_region,
+                                          'repaint': msg,
+                                          'observe_retries': list(self.retries)})
