@@ -294,6 +294,22 @@ def test_requests_refused_with_reasons_and_a_refused_command_recovered_from(ros,
         park = probe.request(action='park')
         assert park['outcome'] == 'succeeded', park
         assert {c['kind'] for c in park['commands']} <= {'park'}
+        # a setup pose outside the cell: rejected with its value, the previous plan stays
+        far = cv.pose_array_from_matrices([make_transform((1e300, 0.0, 0.4))], 'world')
+        probe.pub_setups.publish(far)
+        wait_for(lambda: 'plan/setups rejected: setup 0 at [1e+300, 0.0, 0.4] m is outside '
+                         'the cell' in gen.output(), 20.0, 'the far setup refused')
+        assert probe.request(setup_index=0, **{'pass': 3})['reason'] == (
+            'setup 0 needs 2 passes: no pass 3')
+        # an empty assignment (a clean part) is a plan with nothing in it, not "no plan yet"
+        probe.pub_setups.publish(setups)
+        probe.pub_assign.publish(plan_messages(mesh, T, np.zeros(0, np.int64))[1])
+        wait_for(lambda: 'assignment: 0 patches in 0 setups' in gen.output(), 20.0,
+                 'the empty assignment')
+        r = probe.request(setup_index=0, **{'pass': 1})
+        assert r['outcome'] == 'refused' and r['reason'] == (
+            'the plan has nothing to clean (0 patches uncoverable, none assigned to a setup): '
+            'no pass 1 in setup 0'), r
     finally:
         probe.node.destroy_node()
         codes = [gen.stop(), drv.stop()]

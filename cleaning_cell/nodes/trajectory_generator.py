@@ -85,6 +85,7 @@ RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
 SCHEMA_VERSION = 1
 #: request actions and the integer fields (with their minimum) each needs; OPTIONAL fields
 #: may be left out (park: view 0, the holder's home)
+CELL_REACH = 5.0    # m; a setup pose farther from world's origin is not in this cell
 ACTIONS = {'pass': (('setup_index', 0), ('pass', 1)), 'present': (('setup_index', 0),),
            'park': (('view', 0),)}
 OPTIONAL = {'view'}
@@ -116,6 +117,7 @@ class TrajectoryGenerator(Node):
         self.setups: np.ndarray | None = None          # (q, 4, 4) T_world_part
         self.patches: dict[int, SetupPatches] = {}
         self.uncoverable = np.zeros(0, np.int64)
+        self._assigned = False                          # a plan/assignment was received
         self.plans: dict[tuple[int, int], PassPlan] = {}
         self.part_pose: np.ndarray | None = None
         self._lock = threading.Lock()
@@ -243,6 +245,14 @@ class TrajectoryGenerator(Node):
             self.get_logger().error(f'plan/setups in frame {msg.header.frame_id!r}: expected '
                                     f'world; ignored')
             return
+        far = np.flatnonzero(np.abs(setups[:, :3, 3]).max(axis=1, initial=0.0) > CELL_REACH)
+        if far.size:
+            k = int(far[0])
+            self.get_logger().error(
+                f'plan/setups rejected: setup {k} at {setups[k, :3, 3].tolist()} m is outside '
+                f'the cell (every coordinate within {CELL_REACH:g} m of world); the previous '
+                f'plan stays')
+            return
         with self._lock:
             self.setups = setups
             self.plans.clear()
@@ -265,6 +275,7 @@ class TrajectoryGenerator(Node):
         with self._lock:
             self.patches, self.uncoverable = patches, uncoverable
             self.plans.clear()
+            self._assigned = True
         self.get_logger().info(f'assignment: {sum(len(p.patch_ids) for p in patches.values())} '
                                f'patches in {len(patches)} setups, {len(uncoverable)} '
                                f'uncoverable')
@@ -336,10 +347,11 @@ class TrajectoryGenerator(Node):
 
     def _check_pass(self, req: dict) -> str:
         k, i = int(req['setup_index']), int(req['pass'])
-        if self.setups is None:
+        if self.setups is None or not self._assigned:
             return 'no plan yet (plan/setups and plan/assignment)'
-        if not self.patches and self.uncoverable.size == 0:
-            return 'no plan yet (plan/setups and plan/assignment)'
+        if not self.patches:
+            return (f'the plan has nothing to clean ({self.uncoverable.size} patches '
+                    f'uncoverable, none assigned to a setup): no pass {i} in setup {k}')
         if not 0 <= k < len(self.setups):
             return f'setup_index {k} outside the plan\'s {len(self.setups)} setups'
         if k not in self.patches or i > self.patches[k].max_passes:

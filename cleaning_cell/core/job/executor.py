@@ -356,9 +356,11 @@ class PassExecutor:
     def _pre_contact(self, m: Motion, max_trim: float = 0.3) -> tuple[NDArray | None, int]:
         """(q (7,), k): the cleaner ``clearance`` above the contact's pose k (where the driver's
         contact command starts its straight approach), seeded from the planned contact joints;
-        k = 0 when the first pose allows it, else the first of the segment's first
-        ``max_trim`` poses that does ((None, 0): none)."""
+        k = 0 when the first pose allows it (reachable, and clear at the free moves' margin:
+        the free move ends there), else the first of the segment's first ``max_trim`` poses
+        that does ((None, 0): none)."""
         p = self.planner
+        q_holder = self.arms.joint_positions('holder')
         for k in range(0, max(1, int(len(m.q) * max_trim)) + 1):
             if k > len(m.q) - 2:
                 break
@@ -366,7 +368,7 @@ class PassExecutor:
             T[:3, 3] -= p.settings.clearance * T[:3, 2]
             q, _, _, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, m.q[k],
                                               iterations=200 if k == 0 else 100)
-            if ok:
+            if ok and self.motions.path_valid('cleaner', q[None], q_holder)[0]:
                 return q, k
         return None, 0
 
