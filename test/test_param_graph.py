@@ -1,0 +1,63 @@
+"""Parameter learning over DDS (§VIII): learn_parameters runs a short campaign against the real
+sim_driver and perception node processes on the test coupon (sim/repaint between experiments),
+writes its campaign file, learned process YAML, table and plots; a second run resumes and adds
+the missing experiments only."""
+import json
+import sys
+
+import pytest
+import yaml
+
+from cleaning_cell.config import load_config
+from cleaning_cell.core.oscillation import process_from_config
+from graph_utils import NodeProcess
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+PART = ['-p', 'part:=test_coupon']
+
+
+def _learn(out, n_explore, n_exploit, timeout=600):
+    import subprocess  # noqa: PLC0415
+
+    from graph_utils import ROOT  # noqa: PLC0415
+
+    return subprocess.run([sys.executable, '-m', 'cleaning_cell.tools.learn_parameters',
+                           '--out', str(out), '--n-explore', str(n_explore), '--n-exploit',
+                           str(n_exploit), '--startup-timeout', '120'],
+                          cwd=str(ROOT), capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_short_campaign_over_dds_writes_and_resumes(tmp_path):
+    driver = NodeProcess('cleaning_cell.nodes.sim_driver',
+                         ['--ros-args', '-p', 'camera_rate:=0.0', *PART]).start()
+    perception = NodeProcess('cleaning_cell.nodes.perception', ['--ros-args', *PART]).start()
+    try:
+        res = _learn(tmp_path, 2, 0)
+        assert res.returncode == 0, res.stdout + res.stderr + perception.output()
+        camp = json.loads((tmp_path / 'campaign.json').read_text())
+        assert [e['phase'] for e in camp['experiments']] == ['explore', 'explore']
+        assert all(e['outcome'] == 'succeeded' for e in camp['experiments']), camp
+        assert all(e['a0'] > 0 for e in camp['experiments'])   # fresh paint every time
+        assert all('repainted' in e['extra']['repaint'] for e in camp['experiments'])
+        # resume: the same campaign with one exploitation experiment more
+        res = _learn(tmp_path, 2, 1)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert 'resuming' in res.stdout and '2 experiments done' in res.stdout
+        camp = json.loads((tmp_path / 'campaign.json').read_text())
+        phases = [e['phase'] for e in camp['experiments']]
+        assert phases == ['explore', 'explore', 'exploit']
+        assert camp['experiments'][2]['prediction']['rule']
+        learned = tmp_path / 'learned_process.yaml'
+        p = process_from_config(load_config(learned))
+        doc = yaml.safe_load(learned.read_text())
+        assert set(doc['process']) == set(load_config('process.yaml').section('process').data)
+        for name, v in doc['process'].items():
+            assert v == pytest.approx(getattr(p, name)) if isinstance(v, float) else True
+        assert doc['learned']['experiments'] == 3
+        assert set(doc['learned']['learned_parameters']) == set(camp['experiments'][0]['x'])
+        for f in ('experiments.md', 'gp_slices.png', 'c_p.png'):
+            assert (tmp_path / f).stat().st_size > 100
+    finally:
+        assert perception.stop() == 0, perception.output()
+        assert driver.stop() == 0, driver.output()
