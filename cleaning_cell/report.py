@@ -144,4 +144,10 @@ def write_report(out: str | Path, state: dict, part: str, wall_time: float,
     if lines:
         md += ['', '## Log', '', '```'] + lines + ['```']
     (out / 'report.md').write_text('\n'.join(md) + '\n')
+    from cleaning_cell.report_html import write_html  # noqa: PLC0415
+
+    try:                                        # index.html (3D from out/job.mcap if there)
+        write_html(out, state, summary, part)
+    except Exception as exc:  # noqa: BLE001 - report.md and summary.json stand without it
+        print(f'report: index.html not written: {type(exc).__name__}: {exc}', flush=True)
     return summary
