@@ -43,6 +43,7 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
+from cleaning_cell.core.oscillation import process_from_config
 from cleaning_cell.core.transforms import rotation_angle
 from cleaning_cell.inprocess import part_views
 from cleaning_cell.nodes.node_main import run_node
@@ -424,6 +425,13 @@ class CellManager(Node):
             description='s to wait for a node that died under a call (perception, '
                         'setup_planner, the driver) to come back before the job stops',
             floating_point_range=[FloatingPointRange(from_value=1.0, to_value=3600.0)]))
+        self.declare_parameter('process_file', '', d(
+            description='the process parameters YAML the job runs with (give the trajectory '
+                        'generator the same; e.g. learn_parameters\' learned_process.yaml); '
+                        'checked at start and logged with the job; default config/process.yaml',
+            read_only=True))
+        self.process_file = self.get_parameter('process_file').value or 'process.yaml'
+        self.process = process_from_config(load_config(self.process_file))
         group = ReentrantCallbackGroup()
         self.cell = DdsCell(self, group)
         self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
@@ -485,6 +493,8 @@ class CellManager(Node):
         self.sequencer = JobSequencer(self.cell, settings, self.store, on_status=self.status,
                                       evaluate=self._evaluate,
                                       log=lambda s: self.get_logger().info(s))
+        self.get_logger().info(f'job process parameters ({self.process_file}): '
+                               f'{self.process.as_dict()}')
         self._thread = threading.Thread(target=self._run, name='job', daemon=True)
         self._thread.start()
         return True, ('resuming the job in ' if saved else 'job started in ') + str(

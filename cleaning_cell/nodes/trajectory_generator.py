@@ -189,7 +189,13 @@ class TrajectoryGenerator(Node):
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=90.0)]))
         self.declare_parameter('prefetch', False, d(
             description='plan every pass of a new plan in the background (markers)'))
-        defaults = process_from_config(load_config('process.yaml'))
+        self.declare_parameter('process_file', '', d(
+            description='process parameters YAML (process.yaml keys, e.g. the learned '
+                        'learned_process.yaml of learn_parameters); default config/process.yaml',
+            read_only=True))
+        process_file = self.get_parameter('process_file').value or 'process.yaml'
+        defaults = process_from_config(load_config(process_file))
+        self.get_logger().info(f'process parameters from {process_file}: {defaults.as_dict()}')
         for name, (lo, hi) in LIMITS.items():
             self.declare_parameter(f'process.{name}', float(getattr(defaults, name)), d(
                 description=f'process parameter {name} sent with every contact path',
