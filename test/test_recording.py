@@ -204,3 +204,22 @@ def test_demo_job_recording_reads_back(tmp_path):
         seen.setdefault(ty, m)
     assert {'sensor_msgs/msg/PointCloud2', 'visualization_msgs/msg/MarkerArray',
             'nav_msgs/msg/Path', 'diagnostic_msgs/msg/DiagnosticStatus'} <= set(seen)
+    # everything the saved RViz config shows is in the recording and placed in `world`
+    import yaml
+    rviz = yaml.safe_load((ROOT / 'config' / 'cleaning_cell.rviz').read_text())
+    shown = {d['Topic']['Value']: d['Class'] for d in rviz['Visualization Manager']['Displays']
+             if 'Topic' in d and d.get('Enabled')}
+    last = {}
+    for t, _ty, _ts, m in read_messages(mcap, list(shown)):
+        last[t] = m
+    for topic, cls in shown.items():
+        assert topic in last, (topic, 'shown in config/cleaning_cell.rviz, never published')
+        m = last[topic]
+        if cls.endswith('/Image'):
+            continue
+        frames = ({mk.header.frame_id for mk in m.markers if mk.action != 3}   # 3: DELETEALL
+                  if cls.endswith('MarkerArray') else {m.header.frame_id})
+        assert frames == {'world'}, (topic, frames)
+    stain = [mk for mk in last['/stain/markers'].markers if mk.ns == 'stain_passes'
+             and mk.action == 0]
+    assert stain and len(stain[0].colors) == len(stain[0].points) > 0

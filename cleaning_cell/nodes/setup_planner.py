@@ -190,6 +190,7 @@ class SetupPlannerNode(Node):
         self.pub_setups = self.create_publisher(PoseArray, 'plan/setups', LATCHED)
         self.pub_assign = self.create_publisher(PointCloud2, 'plan/assignment', LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, 'plan/markers', LATCHED)
+        self.pub_stain_markers = self.create_publisher(MarkerArray, 'stain/markers', LATCHED)
         self.pub_status = self.create_publisher(DiagnosticStatus, 'setup_planner/status', LATCHED)
         self.create_service(Trigger, 'setup_planner/plan', self.on_plan,
                             callback_group=self._planning)
@@ -278,6 +279,7 @@ class SetupPlannerNode(Node):
         with self._lock:
             self._stain, self._stain_msg = part, msg
             self._stain_error = ''
+        self._publish_stain_markers(part, msg.header.stamp)
         line = (f'stain map: {part.patch_ids.size} triangles need passes, '
                 f'{part.areas.sum() * 1e4:.1f} cm^2')
         self.get_logger().info(line)
@@ -325,6 +327,7 @@ class SetupPlannerNode(Node):
         self.pub_setups.publish(conv.pose_array_from_matrices(list(plan.poses), 'world', stamp))
         self.pub_assign.publish(self._assignment_msg(part, plan, stamp))
         self.pub_markers.publish(self._markers(part, plan, stamp))
+        self._publish_stain_markers(part, stamp)
         level = 'warn' if plan.uncoverable.size else 'ok'
         message = f'{plan.summary()} in {elapsed:.1f} s'
         self._status('planned', level, message, plan, part, elapsed)
@@ -378,6 +381,37 @@ class SetupPlannerNode(Node):
             label.color = ColorRGBA(r=r, g=g, b=b, a=1.0)
             out.markers += [arrow, label]
         return out
+
+    def _publish_stain_markers(self, part: Part, stamp) -> None:
+        """stain/markers: the stain map in world (at the last part/pose) coloured by passes
+        left: 1 yellow, 2 orange, 3+ red (RViz places it: no TF needed)."""
+        T = self._part_pose
+        if T is None:
+            return
+        try:
+            tri = np.asarray(self.mesh.vertices)[np.asarray(self.mesh.faces)[part.patch_ids]]
+            tri = tri @ T[:3, :3].T + T[:3, 3]
+            self.pub_stain_markers.publish(MarkerArray(markers=[
+                Marker(ns='stain_passes', id=0, action=Marker.DELETEALL),
+                self._passes_marker(part, T, tri, stamp)]))
+        except (ValueError, IndexError) as exc:
+            self.get_logger().error(f'stain/markers not published: {exc}')
+
+    def _passes_marker(self, part: Part, T: np.ndarray, tri: np.ndarray, stamp) -> Marker:
+        """ns 'stain_passes': the stain triangles in world coloured by passes left, 0.5 mm
+        off the surface (over plan/markers' 'stain' by setup when both are shown)."""
+        m = Marker(ns='stain_passes', id=0, type=Marker.TRIANGLE_LIST, action=Marker.ADD)
+        m.header.frame_id, m.header.stamp = 'world', stamp
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = 1.0
+        m.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+        n = np.asarray(self.mesh.face_normals)[part.patch_ids] @ T[:3, :3].T
+        pts = (tri + 5e-4 * n[:, None, :]).reshape(-1, 3)
+        lut = [ColorRGBA(r=0.78, g=0.78, b=0.77, a=1.0), ColorRGBA(r=0.95, g=0.79, b=0.3, a=1.0),
+               ColorRGBA(r=0.92, g=0.49, b=0.16, a=1.0), ColorRGBA(r=0.77, g=0.16, b=0.16, a=1.0)]
+        m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
+        m.colors = [lut[min(int(p), 3)] for p in np.repeat(np.asarray(part.passes), 3)]
+        return m
 
     def _status(self, phase: str, level: str, message: str, plan: SetupPlan | None = None,
                 part: Part | None = None, elapsed: float = 0.0) -> None:
