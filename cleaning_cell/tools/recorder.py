@@ -276,17 +276,22 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy  # noqa: PLC0415
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
 
     import cleaning_cell.qos  # noqa: F401, PLC0415  (the cell's Fast DDS profile)
 
     sink = McapSink(args.out)
-    rclpy.init(args=ros_args)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    # own signal handling: SIGINT/SIGTERM end the spin loop, then the file is finished
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     try:
         node = make_recorder_node(sink, args.camera_rate,
                                   tuple(args.exclude) if args.exclude else DEFAULT_EXCLUDE)
-        rclpy.spin(node)
+        while not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
