@@ -223,3 +223,22 @@ def test_demo_job_recording_reads_back(tmp_path):
     stain = [mk for mk in last['/stain/markers'].markers if mk.ns == 'stain_passes'
              and mk.action == 0]
     assert stain and len(stain[0].colors) == len(stain[0].points) > 0
+
+
+def test_message_definitions_are_rosbag2s_ros2msg():
+    """The schema text: the type's .msg, then each dependency once after 80 '=' and
+    'MSG: pkg/msg/Type' (rosbag2's encoding), recursively (Marker -> Header -> Time...)."""
+    from cleaning_cell.tools.msgdefs import message_definition
+
+    text = message_definition('visualization_msgs/msg/MarkerArray')
+    assert text.startswith('Marker[] markers')
+    blocks = text.split('=' * 80 + '\n')
+    names = [b.split('\n', 1)[0] for b in blocks[1:]]
+    assert names[0] == 'MSG: visualization_msgs/msg/Marker'
+    for dep in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time', 'geometry_msgs/msg/Pose',
+                'geometry_msgs/msg/Point', 'std_msgs/msg/ColorRGBA',
+                'builtin_interfaces/msg/Duration', 'sensor_msgs/msg/CompressedImage',
+                'visualization_msgs/msg/UVCoordinate', 'visualization_msgs/msg/MeshFile'):
+        assert names.count(f'MSG: {dep}') == 1, (dep, names)
+    with pytest.raises(FileNotFoundError, match='no_such_msgs/msg/X.msg'):
+        message_definition('no_such_msgs/msg/X')
