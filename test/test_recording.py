@@ -125,9 +125,12 @@ def test_recorder_writes_what_was_published(tmp_path):
         node.destroy_node()
         rclpy.shutdown()
     print(log)
-    print(info_text(out))
+    info = info_text(out)
+    print(info)
 
     s = summary(out)
+    for topic in s['channels']:                     # `mcap info` (ours) lists every topic
+        assert f'  {topic} ' in info, topic
     assert s['profile'] == 'ros2'
     for topic, m, _q, n in msgs:
         ch = s['channels'][f'/{topic}']
@@ -188,8 +191,10 @@ def test_demo_job_recording_reads_back(tmp_path):
     mcap = out / 'job.mcap'
     assert mcap.is_file(), 'run_job.sh did not record the job (see scripts/run_job.sh)'
     from cleaning_cell.tools.recorder import info_text, read_messages, summary
-    print(info_text(mcap))
+    info = info_text(mcap)
+    print(info)
     chans = summary(mcap)['channels']
+    assert all(f'  {topic} ' in info for topic in chans), info
     for topic in ('/cell/status', '/part/pose', '/stain/patches', '/plan/setups',
                   '/plan/markers', '/trajectory/markers', '/cleaner/contact_path',
                   '/holder/joint_states', '/camera/color/image_raw', '/driver/result',
