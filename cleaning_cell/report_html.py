@@ -146,19 +146,34 @@ def _scene_json(mesh, scene: dict) -> dict:
         return [{'setup': int(k), 'pass': int(i), 'colour': _rgb_hex(spal[k % len(spal)]),
                  'pts': _b64(np.asarray(pts, np.float32))} for k, i, pts in paths]
 
+    def facing(passes) -> dict:
+        """The initial view of a part: looking at the stain (along its mean outward normal)."""
+        sel = np.asarray(passes) > 0
+        if not sel.any():
+            return {'yaw': 0.7, 'pitch': 0.9}
+        d = (np.asarray(mesh.face_normals)[sel] * np.asarray(mesh.face_areas)[sel, None]).sum(0)
+        n = np.linalg.norm(d)
+        if n < 1e-12:
+            return {'yaw': 0.7, 'pitch': 0.9}
+        d = d / n                                     # towards the viewer
+        return {'yaw': float(np.arctan2(-d[0], -d[1])),
+                'pitch': float(np.arcsin(np.clip(d[2], -1.0, 1.0)))}
+
     views = []
     for rd in scene['rounds']:
+        look = facing(rd['before']['passes'])
         for tag in ('before', 'after'):
             o = rd[tag]
             views.append({'id': f'round{rd["round"]}-{tag}', 'group': 'part',
                           'title': f'round {rd["round"]} {tag}: '
                                    f'{int((o["passes"] > 0).sum())} stained triangles',
                           'colours': _b64(colours(o['passes'])),
-                          'paths': path_list(rd['paths_part']), 'instances': []})
+                          'paths': path_list(rd['paths_part']), 'instances': [], **look})
     if not scene['rounds'] and scene['observations']:
         o = scene['observations'][-1]
         views.append({'id': 'last', 'group': 'part', 'title': 'last observation',
-                      'colours': _b64(colours(o['passes'])), 'paths': [], 'instances': []})
+                      'colours': _b64(colours(o['passes'])), 'paths': [], 'instances': [],
+                      **facing(o['passes'])})
     # the setups in world: the part at each setup pose, coloured by assignment
     for rd in scene['rounds']:
         plan = rd['plan']
@@ -177,7 +192,7 @@ def _scene_json(mesh, scene: dict) -> dict:
         views.append({'id': f'setups-round{rd["round"]}', 'group': 'world',
                       'title': f'round {rd["round"]}: {len(plan["setups"])} setup(s) in world',
                       'colours': None, 'paths': path_list(rd['paths_world']),
-                      'instances': inst})
+                      'instances': inst, 'yaw': 0.5, 'pitch': 0.6})
     return {'vertices': _b64(V), 'faces': _b64(F), 'n_vertices': len(V), 'n_faces': len(F),
             'views': views}
 
@@ -326,7 +341,9 @@ function transformed(T){ // vertices under a row-major 4x4
     out[i+2]=T[8]*x+T[9]*y+T[10]*z+T[11];}
   return out;}
 function View(canvas, view){
-  this.c=canvas; this.ctx=canvas.getContext('2d'); this.yaw=0.7; this.pitch=-0.9; this.zoom=1;
+  this.c=canvas; this.ctx=canvas.getContext('2d'); this.zoom=1;
+  this.yaw=(view.yaw!==undefined)?view.yaw:0.7;
+  this.pitch=(view.pitch!==undefined)?view.pitch:0.9;
   this.layers=[];
   if(view.instances&&view.instances.length){
     for(const ins of view.instances)
