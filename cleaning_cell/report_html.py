@@ -475,10 +475,12 @@ def render(state: dict, summary: dict, part: str, mesh=None, scene: dict | None 
 
 
 def write_html(out: str | Path, state: dict | None = None, summary: dict | None = None,
-               part: str | None = None, mesh=None, recording: str | Path | None = None) -> Path:
+               part: str | None = None, mesh=None, recording: str | Path | None = None,
+               part_folder: str | Path | None = None) -> Path:
     """Write ``out/index.html`` from the job state (default ``out/job/state.json``), the
     summary (``out/summary.json``), the pictures in ``out`` and, when there is one, the job's
-    recording (default ``out/job.mcap``) for the 3D views. Returns the page's path."""
+    recording (default ``out/job.mcap``) for the 3D views; the mesh is the parts.yaml part's,
+    or a prepared ``part_folder``'s. Returns the page's path."""
     out = Path(out)
     if state is None:
         state = json.loads((out / 'job' / 'state.json').read_text())
@@ -494,7 +496,7 @@ def write_html(out: str | Path, state: dict | None = None, summary: dict | None 
             mcap_summary(recording)            # a finished file (else ValueError)
             if mesh is None:
                 from cleaning_cell.tools.prepare_part import node_part_mesh  # noqa: PLC0415
-                mesh = node_part_mesh(part=part)
+                mesh = node_part_mesh(part_folder=str(part_folder or ''), part=part)
             scene = scene_from_recording(recording, mesh, state)
             if not scene['observations']:
                 scene, note = None, f'{recording.name} has no stain/patches'
@@ -515,9 +517,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--out', default='report', help='the report folder (default: report)')
     ap.add_argument('--part', default=None, help='part name (default: from summary.json)')
     ap.add_argument('--recording', default=None, help='MCAP file (default: OUT/job.mcap)')
+    ap.add_argument('--part-folder', default=None, help='the prepared part folder the job ran '
+                    'on (prepare_part; default: the parts.yaml part)')
     args = ap.parse_args(argv)
     try:
-        path = write_html(args.out, part=args.part, recording=args.recording)
+        path = write_html(args.out, part=args.part, recording=args.recording,
+                          part_folder=args.part_folder)
     except (OSError, ValueError) as exc:
         print(f'report_html: {exc}', file=sys.stderr)
         return 2
