@@ -16,6 +16,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -336,7 +337,6 @@ def cell_reach(mesh: PartMesh, planner: Config | None = None, cell: Config | Non
     ids = np.unique(np.linspace(0, mesh.n_faces - 1, min(n_faces, mesh.n_faces)).astype(int))
     part = Part(mesh, ids, np.ones(ids.size, np.int64), np.asarray(mesh.face_areas)[ids])
     pl = SetupPlanner.from_config(planner, cell)
-    import time  # noqa: PLC0415
     cands = pl.candidates_for(part, time.perf_counter() + time_limit)
     return float(cands.covered.mean()) if ids.size else 0.0, int(cands.n_rfc)
 
@@ -378,7 +378,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='overwrite an existing <out>/<name> folder')
     parser.add_argument('--check-cell', action='store_true',
                         help='also refuse a part the cell cannot hold (it collides with the '
-                             'table or an arm where the holder presents it)')
+                             'table or an arm where the holder presents it) or reach (no setup '
+                             'of planner.yaml lets the cleaning arm reach any of its faces)')
     parser.add_argument('--views', type=int, default=1,
                         help='observation views the job uses (for --check-cell; default 1)')
     args = parser.parse_args(argv)
