@@ -215,3 +215,17 @@ def test_stroke_region_and_performance():
         stroke_performance(region, [1.0] * 4, [0] * 4, [0] * 4)
     with pytest.raises(ValueError, match='margin'):
         StrokeSpec(start=(0, 0), end=(0.03, 0), margin=0.02)
+
+
+def test_the_rate_objective_takes_ei_on_the_rate():
+    settings = CampaignSettings(n_explore=5, n_exploit=2, seed=4, objective='rate',
+                                n_candidates=300)
+    c = Campaign(None, space(), settings)
+    c.run(Bump())
+    gp_cp, gp_rate = c.fit()
+    assert gp_rate is not None
+    assert all(e['rate'] > 0 for e in c.experiments)
+    learned = c.learned()
+    assert learned['objective'] == 'rate'
+    assert learned['predicted_objective'] == pytest.approx(
+        gp_rate.predict(space().to_unit([[learned['x'][n] for n in space().names]]))[0][0])
