@@ -5,6 +5,8 @@ The driver command comes from ``$CLEANING_CELL_DRIVER`` (a shell-style command l
 sim driver: ``python -m cleaning_cell.nodes.sim_driver``); ``$CLEANING_CELL_DRIVER_NODE`` names
 the node holding the ``process.*`` parameters (default ``sim_driver``). A real KUKA bridge is
 checked by pointing these at it, with the part clamped in the holder (see the README).
+``CLEANING_CELL_DRIVER=kuka_bridge`` is a shortcut: the KUKA bridge on the fake LBR iiwa arms
+(test/peers/kuka_rig.py; the process parameters on node ``kuka_bridge``).
 """
 from __future__ import annotations
 
@@ -27,6 +29,9 @@ from driver_probe import ARMS, DEFAULT_DRIVER, Probe  # noqa: E402, F401
 def driver():
     """(process, probe): the driver under test, started once per test module."""
     cmd = shlex.split(os.environ.get('CLEANING_CELL_DRIVER', DEFAULT_DRIVER))
+    if cmd == ['kuka_bridge']:      # the bridge on the fake robots
+        cmd = [sys.executable, str(Path(__file__).resolve().parents[1] / 'peers' / 'kuka_rig.py')]
+        os.environ.setdefault('CLEANING_CELL_DRIVER_NODE', 'kuka_bridge')
     proc = NodeProcess('driver_under_test', executable=cmd).start()
     rclpy.init()
     probe = Probe()
