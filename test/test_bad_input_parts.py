@@ -284,8 +284,8 @@ def test_a_node_refuses_a_bad_folder_at_start_up_in_one_line(tmp_path):
                               '-p', f'part_folder:={folder}'], capture_output=True, text=True,
                              timeout=120)
         assert res.returncode == 2, (res.stdout, res.stderr)
-        lines = [s for s in res.stderr.splitlines()
-                 if s.strip() and not s.startswith('pybullet build time')]   # its banner
+        lines = [s for s in res.stderr.splitlines()        # pybullet's banner, log lines
+                 if s.strip() and not s.startswith(('pybullet build time', '[INFO]'))]
         assert len(lines) == 1, lines
         assert lines[0].startswith(f'{node}: ') and f'{node}: {node}:' not in lines[0]
         assert f'{folder / "mesh.ply"}: vertex 3 is not finite' in lines[0]
@@ -300,9 +300,9 @@ def test_a_part_the_cell_cannot_hold_is_refused_with_the_reason(tmp_path, capfd)
     save_mesh(PartMesh(d.vertices * 4, d.faces), tmp_path / 'big.stl')    # 1.2 x 0.96 m
     line = one_line_error(['--mesh', str(tmp_path / 'big.stl'), '--out', str(tmp_path / 'o'),
                            '--max-face-area', '1', '--check-cell'], capfd)
-    assert f'{tmp_path / "o" / "big"}: the cell cannot hold this part: at observation view 0' \
-        in line
+    assert 'big: the cell cannot hold this part: at observation view 0' in line
     assert 'the part (1.200 x 0.960 x 0.280 m) touches: ' in line and 'table / part' in line
+    assert not (tmp_path / 'o').exists()                    # refused before anything is written
 
 
 def test_run_job_refuses_a_bad_mesh_before_any_node_starts(tmp_path):

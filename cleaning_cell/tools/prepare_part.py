@@ -192,8 +192,8 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
                  seed: int | None = None, n_blobs: int | None = None,
                  max_passes: int | None = None, scale: float = 1.0,
                  config: str | os.PathLike = 'parts.yaml', force: bool = False,
-                 max_faces: int = MAX_FACES, progress: Progress | None = None
-                 ) -> PreparedPart:
+                 max_faces: int = MAX_FACES, progress: Progress | None = None,
+                 check: Callable[[PreparedPart], None] | None = None) -> PreparedPart:
     """Prepare a part and write ``<out>/<name>/{mesh.ply, stain.npy, part.json}``.
 
     Either ``part`` (a name in ``config``; overrides as in :func:`build_part`) or ``mesh_path``
@@ -203,7 +203,8 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
 
     An existing, non-empty ``<out>/<name>`` is refused before any work unless ``force``; a mesh
     that would have more than ``max_faces`` faces is refused before subdividing, with the count
-    it would make; ``progress`` gets a line per subdivision round of a long run.
+    it would make; ``progress`` gets a line per subdivision round of a long run; ``check``
+    (e.g. the cell fit) may refuse the built part by raising, before anything is written.
 
     Raises:
         MeshError, ConfigError, ValueError: bad input, with a message naming it.
@@ -224,6 +225,8 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
     else:
         prepared = _prepare_file(Path(mesh_path), label, max_face_area, stain_faces, seed,
                                  n_blobs, max_passes, scale, max_faces, progress)
+    if check is not None:
+        check(prepared)
     return write_prepared(prepared, target, label)
 
 
@@ -386,16 +389,35 @@ def main(argv: list[str] | None = None) -> int:
 
     def progress(line: str) -> None:
         print(f'prepare_part: {line}', file=sys.stderr, flush=True)
+
+    def check_cell(prepared: PreparedPart) -> None:
+        """Refuse (ValueError) a part the cell cannot hold or reach; say how much it reaches."""
+        where = prepared.folder if prepared.folder is not None else prepared.mesh.name
+        problems = cell_fit_problems(prepared.mesh, args.views)
+        if problems:
+            raise ValueError(f'{where}: the cell cannot hold this part: '
+                             f'{"; ".join(problems)} (a smaller part, or scale it: --scale)')
+        reach, n = cell_reach(prepared.mesh)
+        if reach == 0.0:
+            raise ValueError(f'{where}: the cell cannot reach this part: the cleaning arm '
+                             f'reaches none of its faces from any of the {n} part poses '
+                             'sampled in planner.yaml space (a larger part, or another grasp '
+                             'in cell.yaml)')
+        progress(f'{prepared.mesh.name}: the cell holds it; the cleaning arm reaches '
+                 f'{reach:.0%} of its faces (a sample of them, from {n} part poses)')
     try:
         if args.check:
             prepared = load_prepared_part(args.check)
+            if args.check_cell:
+                check_cell(prepared)
         else:
             prepared = prepare_part(args.part, args.out, mesh_path=args.mesh, name=args.name,
                                     max_face_area=args.max_face_area,
                                     stain_faces=args.stain_faces, seed=args.seed,
                                     n_blobs=args.blobs, max_passes=args.max_passes,
                                     scale=args.scale, config=args.config, force=args.force,
-                                    max_faces=args.max_faces, progress=progress)
+                                    max_faces=args.max_faces, progress=progress,
+                                    check=check_cell if args.check_cell else None)
     except (MeshError, ConfigError, ValueError) as exc:
         print(f'prepare_part: error: {exc}', file=sys.stderr)
         return 2
@@ -403,31 +425,6 @@ def main(argv: list[str] | None = None) -> int:
         print('prepare_part: error: out of memory: use a larger --max-face-area or a lower '
               '--max-faces', file=sys.stderr)
         return 2
-    if args.check_cell:
-        where = prepared.folder if prepared.folder is not None else prepared.mesh.name
-        try:
-            problems = cell_fit_problems(prepared.mesh, args.views)
-        except (ConfigError, ValueError) as exc:
-            print(f'prepare_part: error: {exc}', file=sys.stderr)
-            return 2
-        if problems:
-            print(f'prepare_part: error: {where}: the cell cannot hold this part: '
-                  f'{"; ".join(problems)} (a smaller part, or scale it: --scale)',
-                  file=sys.stderr)
-            return 2
-        try:
-            reach, n = cell_reach(prepared.mesh)
-        except (ConfigError, ValueError) as exc:
-            print(f'prepare_part: error: {exc}', file=sys.stderr)
-            return 2
-        if reach == 0.0:
-            print(f'prepare_part: error: {where}: the cell cannot reach this part: the cleaning '
-                  f'arm reaches none of its faces from any of the {n} part poses sampled in '
-                  'planner.yaml space (a larger part, or another grasp in cell.yaml)',
-                  file=sys.stderr)
-            return 2
-        progress(f'{prepared.mesh.name}: the cell holds it; the cleaning arm reaches '
-                 f'{reach:.0%} of its faces (a sample of them, from {n} part poses)')
     print(summary(prepared) if 'stain' in prepared.info and 'face_area' in prepared.info
           else f'{prepared.mesh.name}: {prepared.mesh.n_faces} faces -> {prepared.folder}')
     return 0
