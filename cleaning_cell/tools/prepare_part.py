@@ -95,8 +95,9 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
     if spec.has('mesh') and spec.has('generator'):
         raise ConfigError(f'{spec.source}: give either \'generator\' or \'mesh\', not both')
     if spec.has('mesh'):
-        return _build_mesh_entry(part, spec, Path(cfg.source).parent, max_face_area,
-                                 stain_faces, seed, n_blobs, max_passes, max_faces, progress)
+        return _with_views(spec, _build_mesh_entry(
+            part, spec, Path(cfg.source).parent, max_face_area, stain_faces, seed, n_blobs,
+            max_passes, max_faces, progress))
     if not spec.has('generator'):
         raise ConfigError(f'{spec.source}: field \'generator\': missing (or give \'mesh\': '
                           'a mesh file, with \'scale\')')
@@ -124,7 +125,14 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
     mesh, _ = check_part_mesh(mesh, f'{spec.source} (generated {generator})')
     source = {'kind': 'generator', 'generator': generator, 'params': params,
               'config': cfg.source}
-    return _finish(mesh, st, area, source)
+    return _with_views(spec, _finish(mesh, st, area, source))
+
+
+def _with_views(spec: Config, prepared: PreparedPart) -> PreparedPart:
+    """Record the entry's ``observation_views`` (default 1) in part.json: the job shows a
+    prepared folder to the camera in as many views as its parts.yaml entry."""
+    prepared.info['observation_views'] = spec.get_int('observation_views', 1, lo=1, hi=100)
+    return prepared
 
 
 def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
