@@ -145,9 +145,10 @@ def test_bad_start_up_parameter_is_one_line_and_exit_2(arg, expected):
 
 
 @pytest.mark.graph
-def test_an_integer_time_limit_is_taken_as_a_float():
+def test_integers_for_float_parameters_are_taken_as_floats():
     proc = NodeProcess('cleaning_cell.nodes.setup_planner', [
-        '--ros-args', '-p', 'part:=elliptic_dome', '-p', 'search.time_limit:=4']).start()
+        '--ros-args', '-p', 'part:=elliptic_dome', '-p', 'search.time_limit:=4',
+        '-p', 'space.region_xyz:=[-1, 0, 0]']).start()
     rclpy.init()
     node = rclpy.create_node('time_limit_probe')
     try:
@@ -157,10 +158,11 @@ def test_an_integer_time_limit_is_taken_as_a_float():
         def spin():
             rclpy.spin_once(node, timeout_sec=0.05)
         wait_for(client.services_are_ready, 60, 'the parameter services', spin=spin)
-        fut = client.get_parameters(['search.time_limit'])
+        fut = client.get_parameters(['search.time_limit', 'space.region_xyz'])
         wait_for(fut.done, 30, 'get_parameters', spin=spin)
-        value = fut.result().values[0]
+        value, xyz = fut.result().values
         assert value.type == 3 and value.double_value == 4.0      # PARAMETER_DOUBLE
+        assert xyz.type == 8 and list(xyz.double_array_value) == [-1.0, 0.0, 0.0]
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -201,13 +201,18 @@ class SetupPlannerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _declare(self, name: str, value) -> None:
         """Declare ``name`` with its planner.yaml default; a start-up override of the wrong
-        type or out of range is one ConfigError line (exit 2), an integer given for a float
-        parameter (``-p search.time_limit:=10``) is taken as that float."""
+        type or out of range is one ConfigError line (exit 2), an integer (or integer list)
+        given for a float parameter (``-p search.time_limit:=10``) is taken as that float."""
         over = self._parameter_overrides.get(name)
         if (over is not None and isinstance(value, float)
                 and over.type_ == Parameter.Type.INTEGER):
             self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE,
                                                         float(over.value))
+        elif (over is not None and isinstance(value, list) and value
+              and all(isinstance(v, float) for v in value)
+              and over.type_ == Parameter.Type.INTEGER_ARRAY):      # [5, 5, 0] for floats
+            self._parameter_overrides[name] = Parameter(
+                name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in over.value])
         try:
             self.declare_parameter(name, value, _descriptor(name, value))
         except (InvalidParameterTypeException, InvalidParameterValueException):
