@@ -48,7 +48,7 @@ from cleaning_cell.core.transforms import apply, invert, make_transform, rotate
 SOLVERS = ('auto', 'milp', 'branch_and_bound')
 CONFIRM = ('none', 'exact')
 PatchReach = Callable[[NDArray[np.float64]], NDArray[np.bool_]]   # T_world_part -> (P,) bool
-SAMPLING_SHARE = 0.7     # of search.time_limit the candidate sampling of a plan call may use
+SAMPLING_SHARE = 0.6     # of search.time_limit the candidate sampling of a plan call may use
 MIN_SOLVE_TIME = 0.05    # s, what a solver gets when sampling used the whole time limit
 
 
@@ -606,8 +606,10 @@ class SetupPlanner:
 
         The whole call keeps to ``settings.time_limit``: the sampling of new candidates gets
         ``SAMPLING_SHARE`` of it (then stops, keeping what it evaluated), the solvers what is
-        left (at least ``MIN_SOLVE_TIME`` each round). A map with no patch needing a pass
-        gives the empty plan (:func:`empty_plan`, "nothing to clean") without sampling.
+        left (at least ``MIN_SOLVE_TIME`` each round), the exact check stops at the limit (the
+        setups it did not reach stay as the fast test found them; noted in the plan). A map
+        with no patch needing a pass gives the empty plan (:func:`empty_plan`, "nothing to
+        clean") without sampling.
         """
         t0 = time.perf_counter()
         limit = self.settings.time_limit
@@ -616,21 +618,37 @@ class SetupPlanner:
             return empty_plan(part.patch_ids.size, self.space.dim)
         cands = self.candidates_for(part, t0 + SAMPLING_SHARE * limit)
         plan = None
+        unconfirmed = 0
         for _ in range(self.settings.confirm_rounds):
             left = max(limit - (time.perf_counter() - t0), MIN_SOLVE_TIME)
             plan = replan(cands, part.areas, part.passes, self.cost,
                           replace(self.settings, time_limit=left), executed, self.space)
-            if self.exact_reach is None or not self._confirm(part, cands, plan):
+            if self.exact_reach is None:
+                break
+            changed, unconfirmed = self._confirm(part, cands, plan, t0 + limit)
+            if not changed:
+                break
+            if unconfirmed:      # out of time: reassign what the exact check refuted, once
+                plan = replan(cands, part.areas, part.passes, self.cost,
+                              replace(self.settings, time_limit=MIN_SOLVE_TIME), executed,
+                              self.space)
                 break
         if self.sampling_note:
             plan.notes.append(self.sampling_note)
+        if unconfirmed:
+            plan.notes.append(f'exact check stopped at the time limit: {unconfirmed} of '
+                              f'{plan.n_setups} setups not confirmed')
         return plan
 
-    def _confirm(self, part: Part, cands: Candidates, plan: SetupPlan) -> bool:
+    def _confirm(self, part: Part, cands: Candidates, plan: SetupPlan,
+                 deadline: float = math.inf) -> tuple[bool, int]:
         """Exact-check each planned setup on its assigned patches; drop the ones that fail from
-        its cover. True if anything changed (replan needed)."""
+        its cover. Returns (anything changed: replan needed, setups left unchecked because
+        ``deadline`` (``time.perf_counter()`` s) passed)."""
         changed = False
         for pos, j in enumerate(plan.rows.tolist()):
+            if time.perf_counter() > deadline:
+                return changed, plan.n_setups - pos
             mine = np.flatnonzero(plan.assignment == pos)
             pr = make_patch_reach(self.exact_reach, part.mesh, part.patch_ids[mine],
                                   self.T_world_cleaner)
@@ -639,7 +657,7 @@ class SetupPlanner:
                 cands.cover[j, mine[~ok]] = False
                 self._full.cover[j, self._cols[mine[~ok]]] = False
                 changed = True
-        return changed
+        return changed, 0
 
 
 def part_from_stain(mesh, passes_per_face: ArrayLike) -> Part:
