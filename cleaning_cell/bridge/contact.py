@@ -12,8 +12,10 @@ Per control period (dt s) the commanded joints are
   .displacement_amplitudes), capped at ``max_offset``;
 - d_n: the normal offset (into the surface, tool +z) of an admittance loop on the measured
   pressing force: a feed-forward F_d / k (k the expected contact stiffness, ramped in over
-  ``ramp`` s) plus the integral of the force error, d_i' = omega (F_d - F_meas) / k, i.e. a
-  first-order force loop of bandwidth omega rad/s when the real contact stiffness is k.
+  ``ramp`` s) plus, from the end of the ramp on, the integral of the force error,
+  d_i' = omega (F_d - F_meas) / k, i.e. a first-order force loop of bandwidth omega rad/s when
+  the real contact stiffness is k. (Integrating during the ramp winds up on the measurement's
+  delay, filter and drive lag, and overshoots at touch-down.)
 
 Units: metres, radians, seconds, newtons. Arrays: q (7,), poses (4, 4) in world.
 """
@@ -87,7 +89,7 @@ class AdmittanceSettings:
     stiffness: float = 4000.0
     bandwidth: float = 15.0
     max_offset: float = 0.01
-    ramp: float = 0.1
+    ramp: float = 0.25
 
 
 class ContactStream:
@@ -139,8 +141,9 @@ class ContactStream:
         period (dt s, measured pressing force ``force`` N)."""
         s = self.s
         f_d = self.desired_force(t)
-        self.d_i += dt * s.bandwidth * (f_d - force) / s.stiffness
         ff = min(1.0, t / s.ramp) if s.ramp > 0 else 1.0
+        if ff >= 1.0:
+            self.d_i += dt * s.bandwidth * (f_d - force) / s.stiffness
         d_n = ff * f_d / s.stiffness + self.d_i
         if abs(d_n) > s.max_offset:            # anti-windup: hold the integral at the cap
             d_n = math.copysign(s.max_offset, d_n)

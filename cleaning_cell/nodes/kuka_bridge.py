@@ -134,6 +134,8 @@ class ArmLink:
         self.lost = ''                   # why the stream counts as lost ('' = fine)
         self.lost_since = 0.0
         self.force = 0.0                 # N pressing force (cleaner)
+        self.force_seq = 0               # wrench messages so far
+        self.force_time = 0.0            # monotonic s of the last one
         self.wrench = np.zeros(6)        # ee frame, sign applied
         self.last_cmd: np.ndarray | None = None
         self.lifecycle = 'n/a'           # robot_manager state label (kuka_drivers)
@@ -419,6 +421,8 @@ class KukaBridge(Node):
             'wrench.deadband').value))
         link.wrench = sign * np.asarray(w, float)
         link.force = force
+        link.force_time = time.monotonic()
+        link.force_seq += 1
         self.pub_wrench.publish(cv.wrench_stamped(
             (link.wrench[0], link.wrench[1], force), link.wrench[3:], 'tool',
             self.get_clock().now().to_msg()))
@@ -445,6 +449,7 @@ class KukaBridge(Node):
         """At the control rate: an arm whose joint states are older than state_timeout is
         lost (its motion aborts, commands are refused) until they come back."""
         now = time.monotonic()
+        self.timeout = float(self.get_parameter('state_timeout').value)
         for arm, link in self.links.items():
             with link.lock:
                 have, age = link.q is not None, now - link.last
@@ -798,17 +803,25 @@ class KukaBridge(Node):
                                    float(self.get_parameter('admittance.max_offset').value)))
         vmax = r.velocity_limits
         q_prev = [plan.q[0]]
-        state = {'last_t': 0.0}
+        state = {'seq': link.force_seq, 'time': time.monotonic()}
 
         def reference(t: float) -> np.ndarray:
-            f = link.force
-            q = stream.step(t, t - state['last_t'], f)
-            state['last_t'] = t
-            return q
+            # integrate the force error only over fresh measurements (a stalled wrench stream
+            # must not wind the admittance into the part), at most two periods at a time
+            seq, f, t_f = link.force_seq, link.force, link.force_time
+            dt_f = 0.0
+            if seq != state['seq']:
+                dt_f = min(t_f - state['time'], 2 * self.dt)
+                state['seq'], state['time'] = seq, t_f
+            return stream.step(t, max(dt_f, 0.0), f)
 
         def check(t: float, q: np.ndarray) -> str:
             nonlocal peak
             f = link.force
+            age = time.monotonic() - link.force_time
+            if age > self.timeout:
+                return (f'force-torque stream lost: no wrench on '
+                        f'{link.topic(str(self.stack["wrench_topic"]))} for {age:.2f} s')
             forces.append(f)
             peak = max(peak, f)
             if f > s.damage_force_limit:

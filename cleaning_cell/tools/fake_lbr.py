@@ -135,7 +135,7 @@ class FakeLbr(Node):
         self.declare_parameter('part', '', d(read_only=True))
         self.declare_parameter('part_folder', '', d(read_only=True))
         self.declare_parameter('update_rate', 100.0, d(read_only=True))
-        self.declare_parameter('sim_rate', 500.0, d(read_only=True))
+        self.declare_parameter('sim_rate', 250.0, d(read_only=True))
         self.declare_parameter('lag', 0.01, d(description='s, first-order lag of the drive'))
         self.declare_parameter('contact_stiffness', 4000.0, d(description='N/m'))
         self.declare_parameter('force_noise', 0.3, d(description='N, sigma per axis'))

@@ -37,6 +37,9 @@ def driver():
     probe = Probe()
     try:
         try:
+            if 'kuka_rig' in ' '.join(cmd):   # three processes start on a loaded machine
+                probe.wait(lambda: all(probe.joint_states[a] is not None for a in ARMS), 120,
+                           'the bridge\'s joint states')
             for arm in ARMS:
                 probe.positions(arm)
         except AssertionError:
