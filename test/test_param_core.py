@@ -229,3 +229,17 @@ def test_the_rate_objective_takes_ei_on_the_rate():
     assert learned['objective'] == 'rate'
     assert learned['predicted_objective'] == pytest.approx(
         gp_rate.predict(space().to_unit([[learned['x'][n] for n in space().names]]))[0][0])
+
+
+def test_the_tool_refuses_bad_input_with_one_line_and_exit_2(tmp_path, capsys):
+    from cleaning_cell.tools.learn_parameters import main  # noqa: PLC0415
+
+    doc = yaml.safe_load(open(load_config('learning.yaml').source).read())
+    doc['learning']['parameters']['stiffness_x'] = {'bounds': [500.0, 8000.0],
+                                                    'tied': ['stiffness_y']}
+    (tmp_path / 'l.yaml').write_text(yaml.safe_dump(doc))
+    assert main(['--config', str(tmp_path / 'l.yaml'), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert 'parameters.stiffness_x: bounds [500, 8000] outside the controller limits' in err
+    assert not (tmp_path / 'o').exists()                     # nothing written

@@ -324,9 +324,10 @@ def main(argv: list[str] | None = None) -> int:
               f'{campaign.path}', flush=True)
         return 1
     finally:
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
+        executor.shutdown(timeout_sec=2.0)
+        spin.join(2.0)
         rclpy.try_shutdown()
+        node.destroy_node()
 
 
 if __name__ == '__main__':
