@@ -17,17 +17,21 @@ NODES = [
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',
     'job_client = cleaning_cell.tools.job_client:main',
+    'learn_parameters = cleaning_cell.tools.learn_parameters:main',
+    'record_job = cleaning_cell.tools.recorder:main',
+    'cell_inspect = cleaning_cell.tools.cell_inspect:main',
+    'report_html = cleaning_cell.report_html:main',
 ]
 
 setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'bench']),
-    package_data={package_name: ['data/*.urdf', 'data/*.yaml']},
+    package_data={package_name: ['data/*.urdf', 'data/*.yaml', 'data/*.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -54,7 +54,10 @@ setup_planner:
     # optimum; the cheaper plan wins) | milp | branch_and_bound.
     search:
       solver: auto
-      time_limit: 10.0                  # s, T_max of each solver
+      time_limit: 60.0                  # s, T_max of a whole plan call (sampling, solvers):
+                                        # a bound, set so that sampling (seeded) finishes
+                                        # on a loaded 2-core machine (about 5-20 s) and the
+                                        # plan does not depend on the machine's speed
       guiding: true                     # branch by cleaning rate (Alg. 2 step 5)
       pruning: true                     # prune by the lower bound (Alg. 2 step 4)
       forced_move: true                 # a patch only one setup reaches forces that setup

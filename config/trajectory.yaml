@@ -12,6 +12,8 @@ raster:
   refine_levels: 2            # filler planes (1/2, 1/4 spacing) where target centroids are missed
   max_clean_gap: 0.02         # m of area needing no more passes a contact may slide over
   link_max_factor: 3.0        # lines farther apart than this x line spacing are not linked
+  island_gap: 0.012           # m; stained faces this close (same side) are one island: a blob
+                              # seen with specks around it is rastered once, not per speck
 
 segments:
   min_length: 0.02            # m; shorter contact segments are dropped (and reported)

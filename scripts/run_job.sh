@@ -5,12 +5,22 @@
 # progress from cell/status and writes the report (default report/report.md).
 #   bash scripts/run_job.sh [--part NAME] [--rounds N] [--out DIR] [--stop-area CM2]
 #                           [--timeout S]
+#                           [--mesh FILE [--scale S] [--stain-faces N] [--seed N] | --part-folder DIR]
+#                           [--views N] [--process-file FILE]
+# --mesh: a user's STL/OBJ/PLY (metres, or --scale metres per file unit) is prepared with
+# prepare_part into OUT/part/<stem> (validated, subdivided, stained) and the job runs on it;
+# --part-folder: a folder prepare_part wrote, checked the same way. Both refuse a mesh the cell
+# cannot hold before any node starts, with the reason. --views: observation views (default
+# parts.yaml's for --part, part.json's for a folder, 1 for a mesh). --process-file: the process
+# parameters YAML the job runs with (process.yaml's keys; e.g. learn_parameters'
+# learned_process.yaml; default config/process.yaml).
 # Exit 0: the part came clean; 1: the job stopped before (reason on the last line); 2: a node
 # did not start or the graph broke.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 part="" rounds=3 out=report stop_area=0.0 timeout=900
+mesh="" scale=1.0 part_folder="" views="" stain_args=() process_file=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --part) part="$2"; shift 2 ;;
@@ -18,7 +28,13 @@ while [ $# -gt 0 ]; do
     --out) out="$2"; shift 2 ;;
     --stop-area) stop_area="$2"; shift 2 ;;
     --timeout) timeout="$2"; shift 2 ;;
-    -h|--help) sed -n 2,9p "$0"; exit 0 ;;
+    --mesh) mesh="$2"; shift 2 ;;
+    --scale) scale="$2"; shift 2 ;;
+    --stain-faces|--seed) stain_args+=("$1" "$2"); shift 2 ;;
+    --part-folder) part_folder="$2"; shift 2 ;;
+    --views) views="$2"; shift 2 ;;
+    --process-file) process_file="$2"; shift 2 ;;
+    -h|--help) sed -n 2,18p "$0"; exit 0 ;;
     *) echo "run_job.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -34,6 +50,22 @@ mkdir -p "$out/job"
 export ROS_LOG_DIR="$(cd "$out/logs" && pwd)"
 export PYTHONUNBUFFERED=1
 echo "run_job: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, logs in $out/logs"
+if [ "$(( (${#part} > 0) + (${#mesh} > 0) + (${#part_folder} > 0) ))" -gt 1 ]; then
+  echo "run_job.sh: give one of --part, --mesh, --part-folder" >&2; exit 2
+fi
+if [ -n "$mesh" ]; then      # a user's mesh: validated, subdivided and stained by prepare_part
+  name="$(basename "${mesh%.*}")"
+  "$py" -m cleaning_cell.tools.prepare_part --mesh "$mesh" --scale "$scale" \
+    "${stain_args[@]}" --out "$out/part" --name "$name" --force --check-cell \
+    --views "${views:-1}" || exit 2
+  part_folder="$out/part/$name"
+elif [ -n "$part_folder" ]; then
+  [ -n "$views" ] || [ ! -f "$part_folder/part.json" ] || views="$("$py" -c 'import json, sys
+print(json.load(open(sys.argv[1])).get("observation_views", 1))' "$part_folder/part.json" \
+    2>/dev/null || echo 1)"
+  "$py" -m cleaning_cell.tools.prepare_part --check "$part_folder" --check-cell \
+    --views "${views:-1}" || exit 2
+fi
 
 run_node() {  # run_node NAME ARGS... : one node in the background, its output to its log
   local name="$1"; shift
@@ -45,9 +77,23 @@ run_node() {  # run_node NAME ARGS... : one node in the background, its output t
   pids+=("$!"); names+=("$name")
 }
 pids=() names=()
+rec_pid=""
+stop_recorder() {  # SIGINT the recorder and let it finish the MCAP file (15 s at most)
+  [ -n "$rec_pid" ] || return 0
+  kill -INT "$rec_pid" 2>/dev/null || true
+  local t=0
+  while kill -0 "$rec_pid" 2>/dev/null && [ "$t" -lt 150 ]; do sleep 0.1; t=$((t + 1)); done
+  if kill -0 "$rec_pid" 2>/dev/null; then
+    echo "run_job: the recorder did not stop within 15 s of SIGINT: killed" >&2
+    kill -KILL "$rec_pid" 2>/dev/null || true
+  fi
+  wait "$rec_pid" 2>/dev/null || echo "run_job: the recorder exited $? (log: $out/logs/recorder.log)" >&2
+  rec_pid=""
+}
 stop_all() {
   local code=$?
   trap - EXIT INT TERM
+  stop_recorder
   for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
   # each node gets 15 s to stop on SIGINT; one that does not is named and killed
   local t=0 alive
@@ -74,13 +120,25 @@ stop_all() {
 trap stop_all EXIT
 trap 'exit 130' INT TERM
 
-part_args=()
-[ -n "$part" ] && part_args=(-p "part:=$part")
+# the recorder first, so it sees every topic from its start: one MCAP beside the report
+"$py" -m cleaning_cell.tools.recorder --out "$out/job.mcap" >"$out/logs/recorder.log" 2>&1 &
+rec_pid=$!
+part_args=() manager_args=()
+[ -n "$part" ] && part_args=(-p "part:=$part") && manager_args=(-p "part:=$part")
+if [ -n "$part_folder" ]; then
+  part_folder="$(cd "$part_folder" && pwd)"
+  part_args=(-p "part_folder:=$part_folder")
+  manager_args=(-p "part:=$(basename "$part_folder")" -p "views:=${views:-1}")
+elif [ -n "$views" ]; then
+  manager_args+=(-p "views:=$views")
+fi
 run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz"
 run_node perception "${part_args[@]}" -p "state_file:=$out/job/perception_state.npz"
 run_node setup_planner "${part_args[@]}"
-run_node trajectory_generator "${part_args[@]}"
-run_node cell_manager "${part_args[@]}" -p "rounds:=$rounds" -p "job_folder:=$out/job" \
+proc_args=()
+[ -n "$process_file" ] && proc_args=(-p "process_file:=$(cd "$(dirname "$process_file")" && pwd)/$(basename "$process_file")")
+run_node trajectory_generator "${part_args[@]}" "${proc_args[@]}"
+run_node cell_manager "${manager_args[@]}" "${proc_args[@]}" -p "rounds:=$rounds" -p "job_folder:=$out/job" \
   -p "stop_area_cm2:=$stop_area"
 
 # a node that dies at start-up: say which, with its log
@@ -94,10 +152,15 @@ for i in "${!pids[@]}"; do
 done
 client_args=(--out "$out" --timeout "$timeout")
 [ -n "$part" ] && client_args+=(--part "$part")
+[ -n "$part_folder" ] && client_args+=(--part-folder "$part_folder")
 set +e
 "$py" -m cleaning_cell.tools.job_client "${client_args[@]}"
 code=$?
 set -e
+stop_recorder
+grep '^record_job:' "$out/logs/recorder.log" || echo "run_job: no recording (log: $out/logs/recorder.log)" >&2
+"$py" -m cleaning_cell.report_html --out "$out" ${part_folder:+--part-folder "$part_folder"} \
+  || echo "run_job: the web report failed" >&2
 for i in "${!pids[@]}"; do
   kill -0 "${pids[$i]}" 2>/dev/null || echo "run_job: ${names[$i]} is not running (log: $out/logs/${names[$i]}.log)" >&2
 done

@@ -26,6 +26,17 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   fi
 fi
 
+# The web report's browser test drives Debian's chromium (headless, through playwright).
+if ! [ -x /usr/bin/chromium ]; then
+  if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    echo "setup_env: installing Debian package chromium (the web report's browser test)"
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
+      >/dev/null || die "apt-get install chromium failed; test/test_web_report.py needs it"
+  else
+    echo "setup_env: /usr/bin/chromium is missing (test/test_web_report.py needs it): run 'sudo apt-get install chromium'" >&2
+  fi
+fi
+
 stamp="$venv/.cleaning_cell_deps"
 want="$(cat requirements.txt constraints.txt | sha256sum | cut -d' ' -f1)"
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
@@ -43,7 +54,7 @@ set -o pipefail
 # The checkout itself goes on the venv's path (like an editable install, without a build step).
 site="$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
 echo "$here" > "$site/cleaning_cell_checkout.pth"
-"$venv/bin/python" -c "import rclpy, open3d, pinocchio, pybullet, cv2, sklearn, scipy" \
+"$venv/bin/python" -c "import rclpy, open3d, pinocchio, pybullet, cv2, sklearn, scipy, mcap, mcap_ros2, playwright" \
   || die "the environment installed but an import failed (see above)"
 echo "$want" > "$stamp"
 echo "setup_env: ready ($venv)"

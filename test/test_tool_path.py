@@ -246,3 +246,16 @@ def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
                        process=ProcessParameters(oscillation='none', amplitude_x=0.0,
                                                  amplitude_y=0.0))
     assert calm.tool_side_clear(frames).tolist() == [True, True, True, True, False, False]
+
+
+def test_tool_side_check_between_waypoints_marks_both_neighbours():
+    mesh = _floor_and_wall()
+    planner = PassPlanner(mesh, load_robot('cleaner'))
+    # waypoints 1 cm apart along x towards the wall: 0.064 and 0.074 are clear themselves,
+    # the point half-way (0.069 + 4 mm overlay + 21 mm = 0.094) is clear too; 0.074 -> 0.084:
+    # 0.079 + 25 mm reaches past the wall at 0.10, so both 0.074 and 0.084 fail
+    xs = np.array([0.054, 0.064, 0.074, 0.084])
+    frames = tool_frames(np.stack([xs, np.zeros(4), np.zeros(4)], 1), np.tile([0, 0, 1.0], (4, 1)),
+                         [1.0, 0.0, 0.0])
+    assert planner.tool_side_clear(frames).tolist() == [True, True, True, False]
+    assert planner.tool_side_clear_along(frames).tolist() == [True, True, False, False]

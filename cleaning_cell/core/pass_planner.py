@@ -106,7 +106,8 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         slope_percentile=traj.get_float('raster.slope_percentile', lo=0.0, hi=100.0),
         min_spacing_factor=traj.get_float('raster.min_spacing_factor', lo=0.05, hi=1.0),
         max_clean_gap=traj.get_float('raster.max_clean_gap', lo=0.0, hi=1.0),
-        link_max=spacing * traj.get_float('raster.link_max_factor', lo=1.0, hi=20.0))
+        link_max=spacing * traj.get_float('raster.link_max_factor', lo=1.0, hi=20.0),
+        island_gap=traj.get_float('raster.island_gap', 0.0, lo=0.0, hi=0.2))
     if np.linalg.norm(raster.fixed_direction) < 1e-9:
         raise ConfigError(f'{traj.source}: field \'raster.fixed_direction\': must be non-zero')
     track = TrackSettings(
@@ -443,7 +444,7 @@ class PassPlanner:
             track = self.ik.track(T_b, q_prev, skip=skip)
             if seg.is_dab and (track.new_branch[1:].any() or not track.ok.all()):
                 track = self.ik.track_best(T_b, skip=skip, first=track)
-            track.ok &= self.tool_side_clear(seg.frames)
+            track.ok &= self.tool_side_clear_along(seg.frames)
             if self.contact_valid is not None:     # the arm, not only the tool tip, is clear
                 track.ok &= np.array([self.contact_valid(q) for q in track.q])
             ranges, dropped = split_ranges(track.ok, track.new_branch, seg.arc_length,
@@ -469,6 +470,8 @@ class PassPlanner:
         aborts such a path)."""
         s = self.settings
         frames = np.asarray(frames, float).reshape(-1, 4, 4)
+        if not np.isfinite(s.tool_side_depth):          # the check is off
+            return np.ones(len(frames), bool)
         amp = np.asarray(self.process.displacement_amplitudes(), float)
         shifts = [np.zeros(3)] + [sign * amp[a] * np.eye(3)[a] for a in range(3)
                                   if amp[a] > 0 for sign in (1.0, -1.0)]
@@ -489,6 +492,27 @@ class PassPlanner:
                           & (r <= radius)):
                     ok[k] = False
                     break
+        return ok
+
+    def tool_side_clear_along(self, frames: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(N,) :meth:`tool_side_clear` at the waypoints and half-way between them (the tool
+        passes there too; between waypoints a centimetre apart the surface under a rim or a
+        wall can rise by millimetres): a waypoint is clear when it and both of its halves
+        are."""
+        frames = np.asarray(frames, float).reshape(-1, 4, 4)
+        ok = self.tool_side_clear(frames)
+        if len(frames) < 2:
+            return ok
+        mid = frames[:-1].copy()
+        mid[:, :3, 3] = 0.5 * (frames[:-1, :3, 3] + frames[1:, :3, 3])
+        z = frames[:-1, :3, 2] + frames[1:, :3, 2]
+        z /= np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+        x = frames[:-1, :3, 0] - np.einsum('ij,ij->i', frames[:-1, :3, 0], z)[:, None] * z
+        x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+        mid[:, :3, 0], mid[:, :3, 1], mid[:, :3, 2] = x, np.cross(z, x), z
+        half = self.tool_side_clear(mid)
+        ok[:-1] &= half
+        ok[1:] &= half
         return ok
 
     def _adapt_axes(self, seg: ContactSegment, T_base_part: NDArray) -> NDArray[np.bool_] | None:

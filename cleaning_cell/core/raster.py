@@ -44,6 +44,10 @@ class RasterSettings:
         max_clean_gap: m, a run of useless waypoints at most this long stays in contact.
         link_max: m, the farthest a line end may be from the next line's start to be joined to
             it in one snake (longer joins become repositioning moves).
+        island_gap: m; target faces whose centroids are closer than this (and whose normals
+            are within 60 deg, so the two sides of a thin wall stay apart) belong to one island
+            even when no edge joins them: a stain seen as a blob with specks around it is
+            rastered as one island, not one per speck (0: face-connected components only).
     """
 
     line_spacing: float
@@ -56,12 +60,15 @@ class RasterSettings:
     min_spacing_factor: float = 0.5
     max_clean_gap: float = 0.02
     link_max: float = 0.1
+    island_gap: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ('line_spacing', 'footprint_radius', 'waypoint_spacing', 'link_max'):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f'RasterSettings.{name} must be finite and > 0, got {v!r}')
+        if not np.isfinite(self.island_gap) or self.island_gap < 0:
+            raise ValueError(f'RasterSettings.island_gap must be >= 0, got {self.island_gap!r}')
         if not np.isfinite(self.max_clean_gap) or self.max_clean_gap < 0:
             raise ValueError(f'RasterSettings.max_clean_gap must be >= 0, '
                              f'got {self.max_clean_gap!r}')
@@ -113,8 +120,10 @@ class RasterLine:
 
 # --------------------------------------------------------------------------- islands, direction
 
-def islands(mesh: PartMesh, face_ids: ArrayLike) -> list[NDArray[np.int64]]:
-    """Face-connected components of a face set (sharing an edge), largest first.
+def islands(mesh: PartMesh, face_ids: ArrayLike, gap: float = 0.0
+            ) -> list[NDArray[np.int64]]:
+    """Connected components of a face set, largest first: faces sharing an edge, and (with
+    ``gap`` > 0, m) faces whose centroids are closer than ``gap`` with normals within 60 deg.
 
     Returns a list of (k,) sorted int64 id arrays; ties keep the order of their smallest id.
     """
@@ -125,6 +134,13 @@ def islands(mesh: PartMesh, face_ids: ArrayLike) -> list[NDArray[np.int64]]:
         raise ValueError(f'face ids must be in [0, {mesh.n_faces}) for mesh {mesh.name!r}, got '
                          f'[{int(ids.min())}, {int(ids.max())}]')
     sub = mesh.face_adjacency_matrix[ids][:, ids]
+    if gap > 0 and ids.size > 1:
+        pairs = cKDTree(mesh.face_centroids[ids]).query_pairs(gap, output_type='ndarray')
+        nrm = mesh.face_normals[ids]
+        pairs = pairs[np.einsum('ij,ij->i', nrm[pairs[:, 0]], nrm[pairs[:, 1]]) >= 0.5]
+        near = scipy.sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                                       shape=sub.shape)
+        sub = sub + near.tocsr()
     n, labels = connected_components(sub, directed=False)
     comps = [ids[labels == k] for k in range(n)]
     comps.sort(key=lambda c: (-len(c), int(c[0])))
@@ -448,7 +464,7 @@ def raster_island(mesh: PartMesh, island_ids: NDArray[np.int64], settings: Raste
 def raster_pass(mesh: PartMesh, target_ids: ArrayLike, settings: RasterSettings,
                 refine_levels: int = 2) -> list[IslandRaster]:
     """Raster every island of a pass's target faces (largest island first)."""
-    comps = islands(mesh, target_ids)
+    comps = islands(mesh, target_ids, settings.island_gap)
     if not comps:
         return []
     tree = cKDTree(mesh.face_centroids)

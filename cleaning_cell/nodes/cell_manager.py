@@ -57,11 +57,17 @@ RESEND_PERIOD = 0.5
 QUERY_PERIOD = 5.0     # s between queries of an acknowledged request still running
 
 
+class JobInterruptedError(Exception):
+    """The coordinator is shutting down (SIGINT): the job stops where it is, not finished, and
+    resumes from the job folder when the coordinator starts again."""
+
+
 class Latest:
     """The latest message of a topic and how many arrived, with a wait for the next one."""
 
-    def __init__(self, cond: threading.Condition):
+    def __init__(self, cond: threading.Condition, closing: threading.Event | None = None):
         self.cond, self.msg, self.count = cond, None, 0
+        self.closing = closing
 
     def __call__(self, msg) -> None:
         with self.cond:
@@ -72,10 +78,12 @@ class Latest:
         deadline = time.monotonic() + timeout
         with self.cond:
             while self.count <= count:
+                if self.closing is not None and self.closing.is_set():
+                    raise JobInterruptedError(f'shutting down while waiting for {what}')
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise JobError(f'no {what} within {timeout:g} s')
-                self.cond.wait(left)
+                self.cond.wait(min(left, 0.2))
             return self.msg
 
 
@@ -85,8 +93,10 @@ class DdsCell:
     def __init__(self, node: Node, group):
         self.node = node
         self.cond = threading.Condition()
-        self.patches, self.perf, self.pose = (Latest(self.cond) for _ in range(3))
-        self.setups, self.assign, self.planner_status = (Latest(self.cond) for _ in range(3))
+        self.closing = threading.Event()        # the node shuts down: every wait ends
+        self.patches, self.perf, self.pose = (Latest(self.cond, self.closing) for _ in range(3))
+        self.setups, self.assign, self.planner_status = (Latest(self.cond, self.closing)
+                                                         for _ in range(3))
         self.gt_stain, self.gt_pose = Latest(self.cond), Latest(self.cond)
         self._seen_pose: np.ndarray | None = None     # (4, 4) the last part/pose observed
         self.results: dict[str, dict] = {}
@@ -132,15 +142,31 @@ class DdsCell:
             self.cond.notify_all()
 
     def call(self, client, what: str, timeout: float) -> Trigger.Response:
-        if not client.wait_for_service(timeout_sec=min(timeout, 30.0)):
+        if not self._wait_service(client, min(timeout, 30.0), what):
             raise JobError(f'{what} is not available (is its node running?)')
         done = threading.Event()
         future = client.call_async(Trigger.Request())
         future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            future.cancel()
-            raise JobError(f'{what} did not answer within {timeout:g} s')
+        end = time.monotonic() + timeout
+        while not done.wait(0.2):
+            self._check_closing(what)
+            if time.monotonic() > end:
+                future.cancel()
+                raise JobError(f'{what} did not answer within {timeout:g} s')
         return future.result()
+
+    def _wait_service(self, client, timeout: float, what: str) -> bool:
+        """``client.wait_for_service`` in short steps, so that a shutdown ends the wait."""
+        end = time.monotonic() + timeout
+        while not client.wait_for_service(timeout_sec=0.2):
+            self._check_closing(what)
+            if time.monotonic() > end:
+                return False
+        return True
+
+    def _check_closing(self, what: str) -> None:
+        if self.closing.is_set():
+            raise JobInterruptedError(f'shutting down during {what}')
 
     def _instances(self, topic: str, node_name: str, subscribers: bool = False) -> set:
         """Endpoint ids of ``node_name``'s publishers (subscriptions) on ``topic``: a new id is
@@ -164,10 +190,11 @@ class DdsCell:
         until = None                                    # restart deadline, once one happened
         fresh_failures = 0
         while True:
+            self._check_closing(what)
             if self.abort.is_set():
                 raise JobError('aborted')
             wait = self.restart_timeout if until is not None else min(timeout, 30.0)
-            if not client.wait_for_service(timeout_sec=wait):
+            if not self._wait_service(client, wait, what):
                 raise JobError(f'{what} is not available (is its node running?)')
             before = self._instances(topic, node_name)
             prepared = prepare() if prepare is not None else None
@@ -181,10 +208,12 @@ class DdsCell:
                     lost = f'{node_name} restarted during the call'
                 elif before and not now_ids:
                     lost = f'{node_name} left the graph during the call'
-                if lost or time.monotonic() > end or self.abort.is_set():
+                if lost or time.monotonic() > end or self.abort.is_set() \
+                        or self.closing.is_set():
                     break
             if not done.is_set():
                 future.cancel()
+                self._check_closing(what)
                 if self.abort.is_set():
                     raise JobError('aborted')
                 if not lost:
@@ -210,6 +239,7 @@ class DdsCell:
         new one is matched), and a little more."""
         service = client.service_name
         while time.monotonic() < until and not self.abort.is_set():
+            self._check_closing(service)
             n = len(self._instances(topic, node_name))
             if n and self.node.count_services(service) >= n:
                 break
@@ -239,6 +269,7 @@ class DdsCell:
         gens = self._instances('trajectory/execute', 'trajectory_generator', True)
         no_plan_until = None
         while True:
+            self._check_closing(f'trajectory request {request_id}')
             if self.abort.is_set():
                 raise JobError('aborted')
             now = time.monotonic()
@@ -507,16 +538,30 @@ class CellManager(Node):
                          'end_reason': state['end_reason'], 'clean': state.get('clean', False),
                          'elapsed_s': round(state['elapsed_s'], 2)},
                         f'done: {state["end_reason"]}')
+        except JobInterruptedError as exc:    # SIGINT: the job folder keeps it resumable
+            self.get_logger().info(f'job interrupted ({exc}): it resumes from '
+                                   f'{self.store.folder} when cell_manager starts again')
         except JobError as exc:
             self.get_logger().error(f'job stopped: {exc}')
             self.status({'phase': 'error', 'end_reason': str(exc)}, f'job stopped: {exc}')
         except Exception as exc:  # report, keep the node up
+            if self.cell.closing.is_set():      # the node is going away under the job
+                return
             self.get_logger().error(f'job failed: {exc!r}')
             self.status({'phase': 'error', 'end_reason': repr(exc)}, f'job failed: {exc!r}')
 
     def on_start(self, request, response):
         response.success, response.message = self._start()
         return response
+
+    def shutdown(self) -> None:
+        """Stop the job thread where it waits (the job stays resumable), then the node."""
+        self.cell.closing.set()
+        with self.cell.cond:
+            self.cell.cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self.destroy_node()
 
     def on_abort(self, request, response):
         if self._thread is None or not self._thread.is_alive():

@@ -87,6 +87,8 @@ class DriverArms:
         self.param_client = node.create_client(SetParameters, f'{driver_node}/set_parameters')
         self.probe_client = node.create_client(GetParameters, f'{driver_node}/get_parameters')
         self.cancelled = threading.Event()
+        #: set when the node shuts down: every wait ends at once (nothing spins any more)
+        self.closing = threading.Event()
 
     # ------------------------------------------------------------------ inputs
     def _on_joint_state(self, arm: str, msg: JointState) -> None:
@@ -118,6 +120,8 @@ class DriverArms:
                 t, busy = self._busy_seen
                 if not busy or time.monotonic() - t > 2.0:      # idle, or no status (lately)
                     return ''
+                if self.closing.is_set():
+                    return 'shutting down'
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return f'the driver is still busy after {timeout:g} s'
@@ -172,11 +176,13 @@ class DriverArms:
         deadline = time.monotonic() + timeout
         with self._cond:
             while self._q[arm] is None or self._seq[arm] <= self._fresh_after[arm]:
+                if self.closing.is_set():
+                    raise DriverLostError('driver lost: the node is shutting down')
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise DriverLostError(f'driver lost: no {arm}/joint_states with joints '
                                      f'{self.prefixes[arm]}1..7 within {timeout:g} s')
-                self._cond.wait(left)
+                self._cond.wait(min(left, 0.2))
             return self._q[arm].copy()
 
     def has_state(self, arm: str) -> bool:
@@ -213,7 +219,7 @@ class DriverArms:
         with self._cond:
             while cid not in self._results:
                 left = deadline - time.monotonic()
-                if left <= 0 or self.cancelled.is_set():
+                if left <= 0 or self.cancelled.is_set() or self.closing.is_set():
                     break
                 self._cond.wait(min(left, 0.1))
                 if cid not in self._results:
@@ -281,6 +287,8 @@ class DriverArms:
 
     def stop(self, timeout: float = 2.0) -> str:
         """Call ``driver/stop``; its answer or why there was none."""
+        if self.closing.is_set():
+            return 'not called: the node is shutting down'
         if not self.stop_client.wait_for_service(timeout_sec=min(timeout, 1.0)):
             return 'driver/stop not available'
         done = threading.Event()

@@ -18,7 +18,11 @@ import time
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -58,7 +62,8 @@ def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
             print(f'{name}: {message}', file=sys.stderr, flush=True)
             code = 2
             return
-        executor = MultiThreadedExecutor(num_threads=max(1, threads))
+        executor = (MultiThreadedExecutor(num_threads=threads) if threads > 1
+                    else SingleThreadedExecutor())
         executor.add_node(node)
         try:
             while not quit_.is_set() and rclpy.ok():
@@ -79,7 +84,7 @@ def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
             raise SystemExit(code)
 
 
-def drain(executor: MultiThreadedExecutor, name: str, timeout: float = DRAIN_TIMEOUT) -> None:
+def drain(executor, name: str, timeout: float = DRAIN_TIMEOUT) -> None:
     """Wait for the callbacks still running in the executor's threads (rclpy 7.1's shutdown()
     does not: a timer finishing after destroy_node would use a destroyed publisher)."""
     deadline = time.monotonic() + timeout

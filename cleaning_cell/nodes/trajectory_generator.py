@@ -125,6 +125,7 @@ class TrajectoryGenerator(Node):
         self._done: dict[str, str] = {}                 # request id -> its result document
         self._cancel = threading.Event()
         self._started = False                           # a request has run since start-up
+        self._thread: threading.Thread | None = None    # the request running
 
         driver = self.get_parameter('driver_node').value
         self.arms = DriverArms(self, self.prefix, driver,
@@ -348,8 +349,9 @@ class TrajectoryGenerator(Node):
             self._busy = rid
             self._cancel.clear()
         self._reply(req, 'accepted', '')
-        threading.Thread(target=self._run, args=(req,), name=f'request {rid}',
-                         daemon=True).start()
+        self._thread = threading.Thread(target=self._run, args=(req,), name=f'request {rid}',
+                                        daemon=True)
+        self._thread.start()
 
     def _check_pass(self, req: dict) -> str:
         k, i = int(req['setup_index']), int(req['pass'])
@@ -446,6 +448,16 @@ class TrajectoryGenerator(Node):
         with self._lock:
             self.plans[(k, i)] = plan
         return plan
+
+    def shutdown(self) -> None:
+        """End the running request where it waits (its result published, 'aborted'), then
+        destroy the node: nothing uses it afterwards."""
+        self._cancel.set()
+        self.arms.cancelled.set()
+        self.arms.closing.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self.destroy_node()
 
     def on_cancel(self, request, response):
         rid = self._busy
