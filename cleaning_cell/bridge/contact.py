@@ -86,7 +86,7 @@ class AdmittanceSettings:
     """stiffness: expected contact stiffness k (N/m); bandwidth: omega (rad/s); max_offset: |d_n|
     and overlay cap (m); ramp: feed-forward ramp-in (s)."""
 
-    stiffness: float = 4000.0
+    stiffness: float = 2500.0
     bandwidth: float = 15.0
     max_offset: float = 0.01
     ramp: float = 0.25

@@ -296,7 +296,7 @@ class KukaBridge(Node):
         self._double('wrench.deadband', float(prof['wrench_deadband']), 0.0, 20.0,
                      'N the estimator subtracts from |f| (lbr_fri_ros2_stack force_z_th); '
                      'added back to a non-zero reading')
-        self._double('admittance.stiffness', 4000.0, 100.0, 1e6,
+        self._double('admittance.stiffness', 2500.0, 100.0, 1e6,
                      'N/m expected contact stiffness (tool pad + part + arm)')
         self._double('admittance.bandwidth', 15.0, 0.1, 200.0,
                      'rad/s force loop bandwidth at the expected stiffness')

@@ -16,12 +16,16 @@ driver contract: it offers what the robots' stacks offer, per arm namespace ``/<
   and a lifecycle ``/<ns>/robot_manager`` (configure, activate; no joint motion and no joint
   states until active).
 
-The arm: the commanded reference is followed with the data-sheet joint velocity and the
-acceleration limits of cell.yaml (a second-order limiter that brakes in time), then a
-first-order lag (``lag`` s), integrated at ``sim_rate`` Hz. The contact: the part hangs on the
-holder's flange at cell.yaml's grasp; the cleaner's tool face pressing ``d`` m into the part
-surface (ray cast along the tool axis) feels F = ``contact_stiffness`` * d along -tool z
-(a spring: tool pad, part and arm compliance in series), plus seeded sensor noise.
+The arm: a first-order lag (``lag`` s) on the commanded reference, its joint speeds within the
+data-sheet velocity limits (cell.yaml) and their change within ``acceleration_limit`` (10
+rad/s^2, lbr_fri_ros2_stack's iiwa14 MoveIt joint_limits.yaml), braking in time far from the
+reference, integrated at ``sim_rate`` Hz. (With cell.yaml's 300 deg/s^2, the planner's
+moderate value, the drive saturates under the contact's 100 Hz corrections and the force loop
+limit-cycles: p5-p95 7.6-17.4 N for 12 N on the offline model, 10.2-14.8 N at 10 rad/s^2.)
+The contact: the part hangs on the holder's flange at cell.yaml's grasp; the cleaner's tool
+face pressing ``d`` m into the part surface (ray cast along the tool axis) feels
+F = ``contact_stiffness`` * d along -tool z (a spring: tool pad, part and arm compliance in
+series), plus seeded sensor noise.
 
 For tests: ``fake_lbr/<arm>/true_force`` (the spring force, the truth a benchmark compares the
 bridge's measurement with). The cell's camera is another device: tools/fake_camera.py.
@@ -49,6 +53,7 @@ from cleaning_cell.nodes.node_main import StartupError, run_node
 
 ARMS = ('holder', 'cleaner')
 NAME = 'fake_lbr'
+BRAKE_ZONE = 0.005    # rad: farther than this from the reference the drive brakes in time
 SYSTEM_DEFAULT = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -102,16 +107,20 @@ class FakeArm:
             r = np.clip(self.desired, self.robot.lower, self.robot.upper)
             if (r != self.desired).any():
                 self.clipped += 1
-            e = r - self.p
-            # second-order limiter: the speed that can still brake within the error
-            v_des = np.sign(e) * np.minimum(np.minimum(np.abs(e) / dt, self.vmax),
-                                            np.sqrt(2.0 * self.amax * np.abs(e)))
+            # a first-order lag (time constant ``lag``) on the commanded reference, its speed
+            # within the data-sheet velocity limits, its speed change within the acceleration
+            # limits (and braking in time when far from the reference)
+            e = r - self.q
+            tau = max(self.lag, dt)
+            speed = np.abs(e) / tau
+            far = np.abs(e) > BRAKE_ZONE
+            speed[far] = np.minimum(speed[far], np.sqrt(2.0 * self.amax[far] * np.abs(e[far])))
+            v_des = np.clip(np.sign(e) * speed, -self.vmax, self.vmax)
             a = np.clip((v_des - self.v) / dt, -self.amax, self.amax)
-            self.v = np.clip(self.v + a * dt, -self.vmax, self.vmax)
-            self.p = self.p + self.v * dt
-            alpha = 1.0 - math.exp(-dt / self.lag) if self.lag > 0 else 1.0
-            q_new = self.q + alpha * (self.p - self.q)
-            self.qd = (q_new - self.q) / dt
+            self.v = self.v + a * dt
+            q_new = self.q + self.v * dt
+            self.p = r
+            self.qd = self.v.copy()
             self.q = q_new
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -137,7 +146,10 @@ class FakeLbr(Node):
         self.declare_parameter('update_rate', 100.0, d(read_only=True))
         self.declare_parameter('sim_rate', 250.0, d(read_only=True))
         self.declare_parameter('lag', 0.01, d(description='s, first-order lag of the drive'))
-        self.declare_parameter('contact_stiffness', 4000.0, d(description='N/m'))
+        # lbr_fri_ros2_stack iiwa14_moveit_config joint_limits.yaml max_acceleration (the
+        # drives' capability; cell.yaml's 300 deg/s^2 is the planner's moderate value)
+        self.declare_parameter('acceleration_limit', 10.0, d(description='rad/s^2 per joint'))
+        self.declare_parameter('contact_stiffness', 2500.0, d(description='N/m'))
         self.declare_parameter('force_noise', 0.3, d(description='N, sigma per axis'))
         self.declare_parameter('force_cutoff', 10.0, d(description='Hz, estimator low-pass'))
         self.declare_parameter('force_deadband', 2.0, d(description='N (torque: a quarter)'))
@@ -154,7 +166,7 @@ class FakeLbr(Node):
             prefix = self.get_parameter(f'{arm}.joint_prefix').value or (
                 f'{ns}_A' if self.stack == 'lbr_fri_ros2_stack' else 'joint_')
             robot = load_robot(arm, cell)
-            amax = np.deg2rad(cell.get_vector(f'robots.{arm}.acceleration_limits_deg_s2', 7))
+            amax = np.full(7, float(self.get_parameter('acceleration_limit').value))
             self.arms[arm] = FakeArm(ns, [f'{prefix}{i}' for i in range(1, 8)], robot, amax,
                                      float(self.get_parameter('lag').value), robot.home)
         self.T_flange_part = make_transform(cell.get_vector('grasp.xyz', 3),

@@ -2,7 +2,8 @@
 (``CLEANING_CELL_DRIVER=kuka_bridge``, test/contract/conftest.py): starts
 ``cleaning_cell.tools.fake_lbr`` (two fake LBR iiwa on lbr_fri_ros2_stack's topics),
 ``cleaning_cell.tools.fake_camera`` (the cell camera, its own device) and
-``cleaning_cell.nodes.kuka_bridge``, each its own process in this process group; on SIGINT / SIGTERM (sent to the group) waits for both and exits with the worst code.
+``cleaning_cell.nodes.kuka_bridge``, each its own process in this process group; on SIGINT /
+SIGTERM (sent to the group) waits for them and exits with the worst code.
 Extra arguments: ``--bridge-args ...`` / ``--fake-args ...`` (ROS arguments of each);
 ``--no-camera``."""
 from __future__ import annotations
