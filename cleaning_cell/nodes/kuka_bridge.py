@@ -138,6 +138,7 @@ class ArmLink:
         self.force_time = 0.0            # monotonic s of the last one
         self.wrench = np.zeros(6)        # ee frame, sign applied
         self.last_cmd: np.ndarray | None = None
+        self.sent: tuple[float, np.ndarray, np.ndarray] | None = None   # forwarded trajectory
         self.lifecycle = 'n/a'           # robot_manager state label (kuka_drivers)
         self.pub_traj = None
 
@@ -605,33 +606,44 @@ class KukaBridge(Node):
                                   time_from_start=Duration(sec=sec,
                                                            nanosec=int((after - sec) * 1e9)))
         link.pub_traj.publish(JointTrajectory(joint_names=link.robot_names, points=[pt]))
-        link.last_cmd = np.asarray(q, float)
+        with link.lock:
+            link.last_cmd = np.asarray(q, float)
+            link.sent = None
+
+    def reference(self, arm: str) -> np.ndarray | None:
+        """(7,) where the arm's controller is being told to be now: the last streamed point,
+        or the forwarded trajectory sampled at the time since it was sent (the controller's
+        desired state, as far as the bridge knows it)."""
+        link = self.links[arm]
+        with link.lock:
+            if link.sent is None:
+                return None if link.last_cmd is None else link.last_cmd.copy()
+            t_sent, t, Q = link.sent
+        tau = time.monotonic() - t_sent
+        return np.array([np.interp(tau, t, Q[:, j]) for j in range(7)])
 
     def hold(self, arm: str) -> None:
-        """Hold the arm where it is measured (one control period to get there)."""
-        q = self.links[arm].positions()
+        """Hold the arm where it is commanded to be now (one control period to get there): no
+        jerk back to a measured position that lags, and no stale state needed when the state
+        stream is lost; the measured position if nothing was commanded yet."""
+        q = self.reference(arm)
+        if q is None:
+            q = self.links[arm].positions()
         if q is not None:
             self.send_point(arm, q, self.dt)
 
-    def halt_blind(self, arm: str) -> None:
-        """The arm's state is unknown: an empty trajectory (the controller holds its own
-        desired state; a hold at a stale measured position could jerk the arm back)."""
-        link = self.links[arm]
-        link.pub_traj.publish(JointTrajectory(joint_names=link.robot_names))
-
     def halt(self, arm: str, why: str) -> None:
-        """Stop the arm for the reason ``why`` (stop: hold where measured; lost: blind)."""
-        if why.startswith('stopped'):
-            self.hold(arm)
-        else:
-            self.halt_blind(arm)
+        """Stop the arm for the reason ``why`` (driver/stop or a lost state stream)."""
+        self.hold(arm)
 
     def send_trajectory(self, arm: str, t: np.ndarray, Q: np.ndarray) -> None:
         """The whole validated trajectory (t (K,) from 0 with Q[0] = now) to the controller."""
         link = self.links[arm]
         msg = cv.joint_trajectory_from_arrays(link.robot_names, t[1:], Q[1:])
         link.pub_traj.publish(msg)
-        link.last_cmd = Q[-1]
+        with link.lock:
+            link.last_cmd = Q[-1]
+            link.sent = (time.monotonic(), np.asarray(t, float), np.asarray(Q, float))
 
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
