@@ -2,8 +2,8 @@
 2 N of the set point (median over a pass, the fake's true spring force), driver/stop halting the
 arm at once, the loss of the robot's joint-state stream (the fake frozen with SIGSTOP) detected
 within 0.5 s with the motion aborted and commands refused until it is back, bad commands
-refused while the bridge keeps running, bad start-up parameters one line and exit 2; and the
-kuka_drivers configuration (lifecycle robot_manager driven to active)."""
+refused while the bridge keeps running, bad start-up parameters one line and exit 2. The
+kuka_drivers configuration: test_kuka_bridge_kuka_drivers.py."""
 from __future__ import annotations
 
 import math
@@ -186,29 +186,3 @@ def test_bad_start_up_parameter_exits_2_with_one_line(param, text):
     assert run.returncode == 2, (run.returncode, run.stderr)
     assert len(lines) == 1 and lines[0].startswith(f'kuka_bridge: {text}'), run.stderr
     assert 'Traceback' not in run.stdout + run.stderr
-
-
-def test_kuka_drivers_configuration_activates_the_robot_managers():
-    """stack:=kuka_drivers on both sides: the bridge drives each lifecycle robot_manager to
-    active, then moves an arm; the wrench comes from the external joint torques."""
-    proc, probe, _ = start_rig('--no-camera', '--bridge-args', '-p', 'stack:=kuka_drivers',
-                               '--fake-args', '-p', 'stack:=kuka_drivers')
-    try:
-        def active():
-            s = probe.status
-            if s is None:
-                return False
-            vals = [cv.values_from_diagnostic(st) for st in s.status]
-            return len(vals) == 2 and all(v.get('lifecycle') == 'active' for v in vals)
-        probe.wait(active, 60, 'both robot_managers active')
-        names = probe.names('holder')
-        assert names[0] == 'holder_joint_1', names
-        q0 = probe.settle('holder')
-        target = q0.copy()
-        target[6] += 0.2
-        res = probe.send_trajectory('holder', names, [1.0], [target])
-        assert res['outcome'] == 'succeeded', res
-        probe.wait(lambda: len(probe.wrenches) > 5, 20, 'cleaner/tcp_wrench')
-        assert abs(probe.wrenches[-1].wrench.force.z) < 3.0    # nothing touches the tool
-    finally:
-        stop_rig(proc, probe)
