@@ -52,6 +52,10 @@ SAMPLING_SHARE = 0.6     # of search.time_limit the candidate sampling of a plan
 MIN_SOLVE_TIME = 0.05    # s, what a solver gets when sampling used the whole time limit
 
 
+class PlanCancelledError(Exception):
+    """:attr:`SetupPlanner.cancelled` said stop (the node shuts down): no plan."""
+
+
 class _SamplingTimeError(Exception):
     """The sampling deadline passed (raised by the timed reach function, caught by the
     planner, which keeps the setups evaluated so far)."""
@@ -526,6 +530,9 @@ class SetupPlanner:
         self.part: Part | None = None
         self.sampling_time = 0.0
         self.sampling_note = ''
+        #: polled during a plan call (each reachability evaluation, before each solver run):
+        #: True raises PlanCancelledError within one evaluation
+        self.cancelled: Callable[[], bool] = lambda: False
 
     @classmethod
     def from_config(cls, planner: Config, cell: Config,
@@ -575,6 +582,8 @@ class SetupPlanner:
                                self._holder if self.holder_ok is not None else None)
 
             def timed(sample: NDArray[np.float64]) -> NDArray[np.bool_]:
+                if self.cancelled():
+                    raise PlanCancelledError('planning cancelled')
                 if deadline is not None and time.perf_counter() > deadline:
                     raise _SamplingTimeError
                 return fn(sample)
@@ -620,6 +629,8 @@ class SetupPlanner:
         plan = None
         unconfirmed = 0
         for _ in range(self.settings.confirm_rounds):
+            if self.cancelled():
+                raise PlanCancelledError('planning cancelled')
             left = max(limit - (time.perf_counter() - t0), MIN_SOLVE_TIME)
             plan = replan(cands, part.areas, part.passes, self.cost,
                           replace(self.settings, time_limit=left), executed, self.space)

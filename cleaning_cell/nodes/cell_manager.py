@@ -554,11 +554,16 @@ class CellManager(Node):
         response.success, response.message = self._start()
         return response
 
-    def shutdown(self) -> None:
-        """Stop the job thread where it waits (the job stays resumable), then the node."""
+    def interrupt(self) -> None:
+        """The node is stopping: the job thread ends where it waits (the job stays
+        resumable)."""
         self.cell.closing.set()
         with self.cell.cond:
             self.cell.cond.notify_all()
+
+    def shutdown(self) -> None:
+        """Stop the job thread where it waits (the job stays resumable), then the node."""
+        self.interrupt()
         if self._thread is not None:
             self._thread.join(timeout=10.0)
         self.destroy_node()

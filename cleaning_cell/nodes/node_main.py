@@ -3,9 +3,10 @@
 - SIGINT / SIGTERM end the process with exit 0. The package installs its own handlers instead of
   rclpy's: rclpy's handler shuts the context down at once, under the feet of a spinning executor
   ("failed to initialize wait set") and of worker threads and timers still publishing. Here a
-  signal only sets a flag; the spin loop sees it within ``SPIN_PERIOD``, lets the callbacks that
-  are running finish, calls the node's own ``shutdown`` (if it has one) while the context is
-  still valid, destroys the node and only then shuts rclpy down.
+  signal only sets a flag; the spin loop sees it within ``SPIN_PERIOD``, calls the node's
+  ``interrupt`` (if it has one: a long callback, a plan call say, ends soon), lets the callbacks
+  that are running finish, calls the node's own ``shutdown`` (if it has one) while the context
+  is still valid, destroys the node and only then shuts rclpy down.
 - A bad start-up input (a parameter, a config file, a part mesh, a state file): one line on
   stderr, ``<node>: <message naming file, field and value>``, and exit 2, no traceback.
 """
@@ -70,6 +71,9 @@ def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
                 executor.spin_once(timeout_sec=SPIN_PERIOD)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        interrupt = getattr(node, 'interrupt', None)
+        if callable(interrupt):         # "stop what you are doing": long callbacks end soon
+            interrupt()
         drain(executor, name)
         shutdown = getattr(node, 'shutdown', None)
         if callable(shutdown):          # the node's own ordered stop (it destroys itself)

@@ -39,6 +39,7 @@ from cleaning_cell.core.cost_model import cost_model_from_config
 from cleaning_cell.core.mesh import MeshError  # open3d loaded before the node exists
 from cleaning_cell.core.setup_planning import (
     Part,
+    PlanCancelledError,
     SetupPlan,
     SetupPlanner,
     settings_from_config,
@@ -175,6 +176,7 @@ class SetupPlannerNode(Node):
 
         self._lock = threading.Lock()
         self._plan_lock = threading.Lock()              # one plan at a time
+        self._closing = threading.Event()               # set by interrupt(): stop planning
         self._planner: SetupPlanner | None = None
         self._stain: Part | None = None
         self._stain_msg: PointCloud2 | None = None
@@ -260,7 +262,12 @@ class SetupPlannerNode(Node):
         with self._lock:
             if self._planner is None:
                 self._planner = SetupPlanner.from_config(self._config(), self.cell)
+                self._planner.cancelled = self._closing.is_set
             return self._planner
+
+    def interrupt(self) -> None:
+        """The node is stopping: a plan call in progress ends within one evaluation."""
+        self._closing.set()
 
     # ------------------------------------------------------------------ inputs
     def on_stain(self, msg: PointCloud2) -> None:
@@ -319,6 +326,8 @@ class SetupPlannerNode(Node):
         t0 = time.perf_counter()
         try:
             plan = self._get_planner().plan(part)
+        except PlanCancelledError:
+            return False, 'planning cancelled: the node is shutting down'
         except (ConfigError, ValueError) as exc:
             self._status('error', 'error', f'planning failed: {exc}')
             return False, f'planning failed: {exc}'

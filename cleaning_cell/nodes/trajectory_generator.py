@@ -403,13 +403,9 @@ class TrajectoryGenerator(Node):
                 if outcome == 'succeeded':
                     plan = self._plan_now(k, i)
                     self._publish_markers(current=(k, i))
-                    if not plan.contacts:
-                        outcome, reason = 'refused', ('no patch of the pass is reachable: '
-                                                      + '; '.join(plan.notes))
-                    else:
-                        out = self.executor_.run(plan, self._process())
-                        commands += [c.as_dict() for c in out.commands]
-                        outcome, reason = out.outcome, out.reason
+                    out = self.executor_.run(plan, self._process())
+                    commands += [c.as_dict() for c in out.commands]
+                    outcome, reason = out.outcome, out.reason
         except DriverLostError as exc:      # no joint states: the driver is gone
             outcome, reason = 'aborted', str(exc)
         except Exception as exc:  # a bug must not kill the node: report it
@@ -449,12 +445,16 @@ class TrajectoryGenerator(Node):
             self.plans[(k, i)] = plan
         return plan
 
-    def shutdown(self) -> None:
-        """End the running request where it waits (its result published, 'aborted'), then
-        destroy the node: nothing uses it afterwards."""
+    def interrupt(self) -> None:
+        """The node is stopping: the running request ends where it waits."""
         self._cancel.set()
         self.arms.cancelled.set()
         self.arms.closing.set()
+
+    def shutdown(self) -> None:
+        """End the running request where it waits (its result published, 'aborted'), then
+        destroy the node: nothing uses it afterwards."""
+        self.interrupt()
         if self._thread is not None:
             self._thread.join(timeout=10.0)
         self.destroy_node()

@@ -269,6 +269,9 @@ class PassExecutor:
         end a move home. A motion that fails is recorded; when it had started (aborted) the
         tool backs out along its axis; the next segment is approached from where the arm is."""
         t0 = time.monotonic()
+        if not plan.contacts:            # nothing to execute: refused, nothing moves
+            return PassOutcome(plan.setup_index, plan.pass_number, 'refused',
+                               'no patch of the pass is reachable: ' + '; '.join(plan.notes))
         log: list[CommandRecord] = []
         lost = False                     # the arm is not where the plan expects it
         after_contact = False            # the arm may still touch the part (lift-off)
