@@ -48,7 +48,9 @@ def test_the_job_runs_with_ground_truth_accessors_that_raise(monkeypatch):
 
 
 def test_no_decision_node_names_a_ground_truth_topic():
-    allowed = {'sim_driver.py', 'cell_manager.py'}      # the source, the evaluation recorder
+    # the sources (the sim driver; the bridge tests' fake camera renders the sim's world),
+    # the evaluation recorder
+    allowed = {'sim_driver.py', 'fake_camera.py', 'cell_manager.py'}
     hits = []
     for f in sorted((ROOT / 'cleaning_cell').rglob('*.py')):
         if f.name in allowed or 'sim' in f.parts[-2:-1]:
