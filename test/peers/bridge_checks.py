@@ -94,7 +94,7 @@ def contact_pass(probe, rec: Recorder, force: float = 12.0, speed: float = 0.04,
         win = samples[(stamps >= start) & (stamps <= stop)]
     else:
         win = np.zeros(0)
-    out.update(set_force=force, n_samples=int(win.size),
+    out.update(set_force=force, speed=speed, n_samples=int(win.size),
                median=float(np.median(win)) if win.size else float('nan'),
                p5=float(np.percentile(win, 5)) if win.size else float('nan'),
                p95=float(np.percentile(win, 95)) if win.size else float('nan'),
