@@ -47,7 +47,8 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
         if not resume and store.path.exists():
             store.path.unlink()
         settings = JobSettings(name, rounds, stop_area_cm2 * 1e-4, time_budget,
-                               part_views(name, cell_cfg))
+                               part_views(name, cell_cfg), 'process.yaml',
+                               cell.process.as_dict())
         seq = JobSequencer(cell, settings, store, evaluate=cell.evaluate, log=log)
         state = seq.run()
         summary = write_report(out, state, name, time.perf_counter() - log.t0, cell.images,

@@ -87,6 +87,19 @@ def _plots(out: Path, state: dict, images: list) -> list[str]:
     return pics
 
 
+def _process_lines(settings: dict) -> list[str]:
+    """The report's "Process parameters" section: what every contact path ran with."""
+    proc = settings.get('process') or {}
+    if not proc:
+        return []
+    return (['## Process parameters', '',
+             f'From `{settings.get("process_file") or "process.yaml"}` (every contact path of '
+             f'the job ran with these):', '',
+             '| ' + ' | '.join(proc) + ' |', '|' + '---|' * len(proc),
+             '| ' + ' | '.join(f'{v:g}' if isinstance(v, float) else str(v)
+                               for v in proc.values()) + ' |', ''])
+
+
 def write_report(out: str | Path, state: dict, part: str, wall_time: float,
                  images: list | None = None, lines: list[str] | None = None,
                  extra: dict | None = None) -> dict:
@@ -112,6 +125,7 @@ def write_report(out: str | Path, state: dict, part: str, wall_time: float,
           + (f', {s["restarts"]} restart(s) of the coordinator' if s['restarts'] else '') + '.',
           '', '"Truth" counts triangles with at least half a paint layer left (what one more '
           'pass is for); "seen" is what perception estimated from the camera alone.', '',
+          *_process_lines(state.get('settings', {})),
           '## Observations', '',
           '| # | round | stained seen | area seen cm² | area truth cm² | paint left | C_p | '
           'pose error mm / deg |', '|' + '---|' * 8]

@@ -16,8 +16,8 @@ def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
     out = tmp_path / 'report'
     env = dict(os.environ)
     res = subprocess.run(['bash', 'scripts/run_job.sh', '--part', 'demo_bowl_single',
-                          '--rounds', '3', '--out', str(out), '--timeout', '400'], cwd=ROOT, env=env,
-                         capture_output=True, text=True, timeout=900)
+                          '--rounds', '3', '--out', str(out), '--timeout', '400'],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     log = res.stdout + res.stderr
     assert res.returncode == 0, log[-4000:]
     # five node processes, each with its own log, all stopped cleanly (run_job names any other)
@@ -42,6 +42,10 @@ def test_run_job_runs_the_graph_and_cleans_the_part(tmp_path):
     report = (out / 'report.md').read_text()
     assert report.startswith('# Cleaning job report: demo_bowl_single')
     assert '## Passes' in report and (out / 'camera.png').stat().st_size > 10_000
+    # the process parameters every contact path ran with (cell_manager's process_file)
+    proc = report.split('## Process parameters', 1)[1].split('##', 1)[0]
+    assert 'From `process.yaml`' in proc and '| speed | normal_force |' in proc, proc
+    assert '| 0.02 | 10 |' in proc, proc
     # the evaluation columns from ground_truth/*: the observed pose against the true one
     rows = [ln for ln in report.splitlines() if ln.startswith('| 0 | 0 |')]
     err_mm, err_deg = (float(v) for v in rows[0].split('|')[-2].split('/'))

@@ -518,7 +518,8 @@ class CellManager(Node):
         settings = JobSettings(self.get_parameter('part').value,
                                self.get_parameter('rounds').value,
                                self.get_parameter('stop_area_cm2').value * 1e-4,
-                               self.get_parameter('time_budget').value, views)
+                               self.get_parameter('time_budget').value, views,
+                               self.process_file, self.process.as_dict())
         self.cell.abort.clear()
         self.cell.restart_timeout = float(self.get_parameter('restart_timeout').value)
         self.sequencer = JobSequencer(self.cell, settings, self.store, on_status=self.status,

@@ -105,6 +105,8 @@ class JobSettings:
         time_budget_s: stop starting new passes after this many seconds (0 = none).
         views: observation views per observation (the holder shows the part to the camera in
             each; perception fuses them).
+        process_file: the process parameter file the passes run with (for the record).
+        process: its parameters (process.yaml keys; for the record and the report).
     """
 
     part: str = ''
@@ -112,6 +114,8 @@ class JobSettings:
     stop_area_m2: float = 0.0
     time_budget_s: float = 0.0
     views: int = 1
+    process_file: str = ''
+    process: dict = field(default_factory=dict)
 
 
 class JobStore:
