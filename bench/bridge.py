@@ -40,7 +40,7 @@ def main() -> int:
     proc, probe, rec = start_rig()
     passes, stops, losses = [], [], []
     try:
-        for force, speed in [(12.0, 0.04), (20.0, 0.04), (12.0, 0.08)][:max(1, args.passes)]:
+        for force, speed in [(12.0, 0.04), (20.0, 0.04), (12.0, 0.02)][:max(1, args.passes)]:
             r = bc.contact_pass(probe, rec, force=force, speed=speed)
             passes.append(r)
             print(f"pass F={force} v={speed}: {r['outcome']} median {r['median']:.2f} N")
