@@ -135,6 +135,9 @@ class InProcessCell:
                                           self.holder, self.grasp)
         holder_speed = arm_velocity_limits(self.cell_cfg, 'holder') * settings.velocity_scale
         self.motions = make_free_motions(self.cell_cfg, mesh, self.grasp)
+        from cleaning_cell.core.setup_planning import make_contact_check  # noqa: PLC0415
+        self.planner.contact_check = make_contact_check(self.holder, self.grasp,
+                                                        self.motions.collision, CONTACT_MARGIN)
         self.arms = SimArms(sim)
         self.executor = PassExecutor(self.arms, self.passes_planner, self.motions,
                                      holder_speed=holder_speed)

@@ -65,6 +65,9 @@ setup_planner:
       branching: element                # all (the paper) | element (fewest-option patch)
       confirm: exact                    # none | exact: re-check the plan by numerical IK
       confirm_rounds: 3                 # most replans after the exact check drops a patch
+      confirm_collision: true           # the exact check also needs each IK solution clear of
+                                        # the holder, the part and the table (the cell's
+                                        # collision model, tool face on the part allowed)
 
     # The holding arm must present the part: a setup whose flange pose (through cell.yaml
     # grasp) has no IK solution on the holder reaches nothing.

@@ -231,3 +231,32 @@ def test_is_valid_time(cc):
     med = float(np.median(ts))
     print(f'is_valid median {med * 1e6:.0f} us')
     assert med < 2e-3
+
+
+def test_setup_planners_contact_check_uses_the_holders_target_and_the_model(cc, mesh):
+    """make_contact_check: per cleaner q, clear with the tool face on the part allowed, for the
+    holder where it presents the part at T_world_part; the exact check's wrapper keeps a
+    reached point only when its IK solution passes."""
+    from cleaning_cell.core.joint_path import holder_joint_target
+    from cleaning_cell.core.setup_planning import CollisionCheckedReach, make_contact_check
+
+    holder = load_robot('holder', CELL)
+    T_part = cc.tcp_world('holder', Q_HOLDER) @ cc.T_flange_part   # where home presents it
+    target = holder_joint_target(holder, T_part, cc.T_flange_part)
+    assert target.success and np.abs(target.q - Q_HOLDER).max() < 1e-3
+    check = make_contact_check(holder, cc.T_flange_part, cc, 0.002)
+    touching = tool_on_part(cc, mesh, 0.002)              # the tool face on the part: allowed
+    shank = tool_on_part(cc, mesh, 0.02)                  # the shank in the part: not
+    assert check(T_part, np.stack([Q_CLEANER, touching, shank])).tolist() == [True, True, False]
+    far = T_part.copy()
+    far[:3, 3] += [3.0, 0.0, 0.0]                         # the holder cannot present it there
+    assert check(far, Q_CLEANER[None]).tolist() == [False]
+
+    class Exact:                                          # two points reached, one not
+        last_q = np.stack([touching, np.full(7, np.nan), shank])
+
+        def check(self, points, axes):
+            return np.array([True, False, True])
+    reach = CollisionCheckedReach(Exact(), check)
+    reach.T_world_part = T_part
+    assert reach.check(np.zeros((3, 3)), np.zeros((3, 3))).tolist() == [True, False, False]

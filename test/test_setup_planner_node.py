@@ -19,7 +19,11 @@ from visualization_msgs.msg import MarkerArray
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.setup_planning import SetupPlanner, part_from_stain
+from cleaning_cell.core.motion.collision import CellCollision
+from cleaning_cell.core.pass_planner import grasp_from_config
+from cleaning_cell.core.robots import load_robot
+from cleaning_cell.core.setup_planning import SetupPlanner, make_contact_check, part_from_stain
+from cleaning_cell.inprocess import CONTACT_MARGIN
 from cleaning_cell.qos import LATCHED
 from cleaning_cell.tools.prepare_part import build_part
 
@@ -34,7 +38,14 @@ def core_plan(part, overrides=None):
     for name, value in (overrides or {}).items():
         group, key = name.split('.')
         data[group][key] = value
-    return SetupPlanner.from_config(Config(data, 'test'), load_config('cell.yaml')).plan(part)
+    cell = load_config('cell.yaml')
+    planner = SetupPlanner.from_config(Config(data, 'test'), cell)
+    if planner.settings.confirm_collision:      # as the node does: the cell's collision model
+        grasp = grasp_from_config(cell)
+        collision = CellCollision.from_config(cell, part.mesh.vertices, part.mesh.faces, grasp)
+        planner.contact_check = make_contact_check(load_robot('holder', cell), grasp, collision,
+                                                   CONTACT_MARGIN)
+    return planner.plan(part)
 
 
 def stain_msg(mesh, passes):

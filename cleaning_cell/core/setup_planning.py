@@ -93,6 +93,7 @@ class PlannerSettings:
     branching: str = 'element'
     confirm: str = 'none'
     confirm_rounds: int = 3
+    confirm_collision: bool = False
 
     def __post_init__(self) -> None:
         checks = [('sampler', SAMPLERS), ('descent', tuple(DESCENT_VARIANTS)),
@@ -158,6 +159,7 @@ def settings_from_config(cfg: Config) -> PlannerSettings:
         branching=cfg.get_str('search.branching', base.branching, choices=BRANCHINGS),
         confirm=cfg.get_str('search.confirm', base.confirm, choices=CONFIRM),
         confirm_rounds=cfg.get_int('search.confirm_rounds', base.confirm_rounds, lo=1, hi=20),
+        confirm_collision=cfg.get_bool('search.confirm_collision', base.confirm_collision),
     )
 
 
@@ -460,6 +462,53 @@ def make_holder_check(holder, T_flange_part: ArrayLike, ik_seeds: int = 4,
     return holder_ok
 
 
+ContactCheck = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.bool_]]
+
+
+def make_contact_check(holder, T_flange_part: ArrayLike, collision, margin: float
+                       ) -> ContactCheck:
+    """(T_world_part (4, 4), Q (N, 7) cleaner joints) -> (N,) bool: the cleaning arm at each
+    q touches nothing but the part under its tool face (``collision``: the cell's
+    CellCollision, its part on the holder's flange through the grasp ``T_flange_part``;
+    ``margin`` m) while the holder presents the part at T_world_part (its joint target as the
+    trajectory generator solves it, ``joint_path.holder_joint_target``; no solution: False)."""
+    from cleaning_cell.core.joint_path import holder_joint_target  # noqa: PLC0415
+
+    grasp = np.asarray(T_flange_part, dtype=np.float64)
+    cache: dict = {}
+
+    def contact_ok(T_world_part: NDArray[np.float64], Q: NDArray[np.float64]
+                   ) -> NDArray[np.bool_]:
+        key = tuple(np.round(T_world_part, 9).reshape(-1).tolist())
+        if key not in cache:
+            res = holder_joint_target(holder, T_world_part, grasp)
+            cache[key] = res.q if res is not None and res.success else None
+        q_h = cache[key]
+        Q = np.asarray(Q, dtype=np.float64).reshape(-1, 7)
+        if q_h is None:
+            return np.zeros(len(Q), bool)
+        return np.array([collision.is_valid(q_h, q, tool_contact=True, margin=margin,
+                                            moving='cleaner') for q in Q], bool)
+
+    return contact_ok
+
+
+class CollisionCheckedReach:
+    """An exact Reachability (IK solutions in ``last_q``) whose solutions must also pass the
+    contact check for the setup pose :attr:`T_world_part` (set it before each query)."""
+
+    def __init__(self, exact, contact_ok: ContactCheck):
+        self.exact, self.contact_ok = exact, contact_ok
+        self.T_world_part: NDArray[np.float64] | None = None
+
+    def check(self, points: ArrayLike, axes: ArrayLike) -> NDArray[np.bool_]:
+        ok = np.asarray(self.exact.check(points, axes), dtype=bool)
+        if ok.any() and self.T_world_part is not None:
+            idx = np.flatnonzero(ok)
+            ok[idx] = self.contact_ok(self.T_world_part, self.exact.last_q[idx])
+        return ok
+
+
 def make_reach_fn(space: SetupSpace, patch_reach: PatchReach, n_patches: int,
                   holder_ok: Callable[[NDArray[np.float64]], bool] | None = None) -> ReachFn:
     """sample (D,) -> (P,) bool: the patches reached in that setup; nothing when the holder
@@ -533,6 +582,11 @@ class SetupPlanner:
         #: polled during a plan call (each reachability evaluation, before each solver run):
         #: True raises PlanCancelledError within one evaluation
         self.cancelled: Callable[[], bool] = lambda: False
+        #: with ``settings.confirm_collision``: the exact check also needs each IK solution
+        #: clear of the cell (:func:`make_contact_check`; set by whoever has the collision
+        #: model), so that a patch the arm reaches only through the holder or the table goes
+        #: to another setup
+        self.contact_check: ContactCheck | None = None
 
     @classmethod
     def from_config(cls, planner: Config, cell: Config,
@@ -661,7 +715,11 @@ class SetupPlanner:
             if time.perf_counter() > deadline:
                 return changed, plan.n_setups - pos
             mine = np.flatnonzero(plan.assignment == pos)
-            pr = make_patch_reach(self.exact_reach, part.mesh, part.patch_ids[mine],
+            reach = self.exact_reach
+            if self.settings.confirm_collision and self.contact_check is not None:
+                reach = CollisionCheckedReach(self.exact_reach, self.contact_check)
+                reach.T_world_part = np.asarray(plan.poses[pos], dtype=np.float64)
+            pr = make_patch_reach(reach, part.mesh, part.patch_ids[mine],
                                   self.T_world_cleaner)
             ok = pr(plan.poses[pos])
             if not ok.all():

@@ -42,6 +42,7 @@ from cleaning_cell.core.setup_planning import (
     PlanCancelledError,
     SetupPlan,
     SetupPlanner,
+    make_contact_check,
     settings_from_config,
 )
 from cleaning_cell.core.setup_space import setup_space_from_config
@@ -261,9 +262,26 @@ class SetupPlannerNode(Node):
     def _get_planner(self) -> SetupPlanner:
         with self._lock:
             if self._planner is None:
-                self._planner = SetupPlanner.from_config(self._config(), self.cell)
-                self._planner.cancelled = self._closing.is_set
+                planner = SetupPlanner.from_config(self._config(), self.cell)
+                planner.cancelled = self._closing.is_set
+                if planner.settings.confirm_collision:     # the cell's collision model
+                    planner.contact_check = self._contact_check()
+                self._planner = planner
             return self._planner
+
+    def _contact_check(self):
+        """The exact check's collision test (core/setup_planning.make_contact_check) on the
+        cell's collision model with this part on the holder at cell.yaml's grasp."""
+        from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
+        from cleaning_cell.core.pass_planner import grasp_from_config  # noqa: PLC0415
+        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.inprocess import CONTACT_MARGIN  # noqa: PLC0415
+
+        grasp = grasp_from_config(self.cell)
+        collision = CellCollision.from_config(self.cell, self.mesh.vertices, self.mesh.faces,
+                                              grasp)
+        return make_contact_check(load_robot('holder', self.cell), grasp, collision,
+                                  CONTACT_MARGIN)
 
     def interrupt(self) -> None:
         """The node is stopping: a plan call in progress ends within one evaluation."""
