@@ -33,8 +33,8 @@ ARMS = ('holder', 'cleaner')
 
 def start_rig(*args: str):
     os.environ['CLEANING_CELL_DRIVER_NODE'] = 'kuka_bridge'
+    rclpy.init()                       # first: a failure here leaves no rig behind
     proc = NodeProcess('kuka_rig', executable=[sys.executable, str(bc.RIG), *args]).start()
-    rclpy.init()
     probe = Probe()
     rec = bc.Recorder()
     rec.attach(probe.node)
