@@ -65,9 +65,12 @@ setup_planner:
       branching: element                # all (the paper) | element (fewest-option patch)
       confirm: exact                    # none | exact: re-check the plan by numerical IK
       confirm_rounds: 3                 # most replans after the exact check drops a patch
-      confirm_collision: true           # the exact check also needs each IK solution clear of
-                                        # the holder, the part and the table (the cell's
-                                        # collision model, tool face on the part allowed)
+      confirm_collision: false          # true: the exact check also needs its IK solution
+                                        # clear of the holder, the part and the table (the
+                                        # cell's collision model, tool face allowed). Off: with
+                                        # one IK solution per vertex it refutes patches the
+                                        # path IK reaches clear (demo_bowl_single: 20 % of the
+                                        # stain left uncoverable); see the README
 
     # The holding arm must present the part: a setup whose flange pose (through cell.yaml
     # grasp) has no IK solution on the holder reaches nothing.
