@@ -13,6 +13,9 @@ NODES = [
     'trajectory_generator = cleaning_cell.nodes.trajectory_generator:main',
     'setup_planner = cleaning_cell.nodes.setup_planner:main',
     'cell_manager = cleaning_cell.nodes.cell_manager:main',
+    'kuka_bridge = cleaning_cell.nodes.kuka_bridge:main',
+    'fake_lbr = cleaning_cell.tools.fake_lbr:main',
+    'fake_camera = cleaning_cell.tools.fake_camera:main',
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',

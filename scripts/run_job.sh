@@ -6,21 +6,23 @@
 #   bash scripts/run_job.sh [--part NAME] [--rounds N] [--out DIR] [--stop-area CM2]
 #                           [--timeout S]
 #                           [--mesh FILE [--scale S] [--stain-faces N] [--seed N] | --part-folder DIR]
-#                           [--views N] [--process-file FILE]
+#                           [--views N] [--process-file FILE] [--driver sim_driver|kuka_bridge]
 # --mesh: a user's STL/OBJ/PLY (metres, or --scale metres per file unit) is prepared with
 # prepare_part into OUT/part/<stem> (validated, subdivided, stained) and the job runs on it;
 # --part-folder: a folder prepare_part wrote, checked the same way. Both refuse a mesh the cell
 # cannot hold before any node starts, with the reason. --views: observation views (default
 # parts.yaml's for --part, part.json's for a folder, 1 for a mesh). --process-file: the process
 # parameters YAML the job runs with (process.yaml's keys; e.g. learn_parameters'
-# learned_process.yaml; default config/process.yaml).
+# learned_process.yaml; default config/process.yaml). --driver kuka_bridge: the KUKA bridge on
+# the fake LBR iiwa arms (fake_lbr) and the fake camera instead of sim_driver (no abrasion: the
+# stain stays, the job runs its rounds; no ground truth).
 # Exit 0: the part came clean; 1: the job stopped before (reason on the last line); 2: a node
 # did not start or the graph broke.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 part="" rounds=3 out=report stop_area=0.0 timeout=900
-mesh="" scale=1.0 part_folder="" views="" stain_args=() process_file=""
+mesh="" scale=1.0 part_folder="" views="" stain_args=() process_file="" driver=sim_driver
 while [ $# -gt 0 ]; do
   case "$1" in
     --part) part="$2"; shift 2 ;;
@@ -34,7 +36,8 @@ while [ $# -gt 0 ]; do
     --part-folder) part_folder="$2"; shift 2 ;;
     --views) views="$2"; shift 2 ;;
     --process-file) process_file="$2"; shift 2 ;;
-    -h|--help) sed -n 2,18p "$0"; exit 0 ;;
+    --driver) driver="$2"; shift 2 ;;
+    -h|--help) sed -n 2,21p "$0"; exit 0 ;;
     *) echo "run_job.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -72,7 +75,9 @@ run_node() {  # run_node NAME ARGS... : one node in the background, its output t
   if command -v ros2 >/dev/null 2>&1; then
     ros2 run cleaning_cell "$name" --ros-args "$@" >"$out/logs/$name.log" 2>&1 &
   else
-    "$py" -m "cleaning_cell.nodes.$name" --ros-args "$@" >"$out/logs/$name.log" 2>&1 &
+    local module="cleaning_cell.nodes.$name"
+    case "$name" in fake_lbr|fake_camera) module="cleaning_cell.tools.$name" ;; esac
+    "$py" -m "$module" --ros-args "$@" >"$out/logs/$name.log" 2>&1 &
   fi
   pids+=("$!"); names+=("$name")
 }
@@ -132,12 +137,21 @@ if [ -n "$part_folder" ]; then
 elif [ -n "$views" ]; then
   manager_args+=(-p "views:=$views")
 fi
-run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz"
+driver_args=()
+case "$driver" in
+  sim_driver) run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz" ;;
+  kuka_bridge)
+    run_node fake_lbr "${part_args[@]}"
+    run_node fake_camera "${part_args[@]}"
+    run_node kuka_bridge "${part_args[@]}"
+    driver_args=(-p "driver_node:=kuka_bridge") ;;
+  *) echo "run_job.sh: --driver $driver: expected sim_driver or kuka_bridge" >&2; exit 2 ;;
+esac
 run_node perception "${part_args[@]}" -p "state_file:=$out/job/perception_state.npz"
 run_node setup_planner "${part_args[@]}"
 proc_args=()
 [ -n "$process_file" ] && proc_args=(-p "process_file:=$(cd "$(dirname "$process_file")" && pwd)/$(basename "$process_file")")
-run_node trajectory_generator "${part_args[@]}" "${proc_args[@]}"
+run_node trajectory_generator "${part_args[@]}" "${proc_args[@]}" "${driver_args[@]}"
 run_node cell_manager "${manager_args[@]}" "${proc_args[@]}" -p "rounds:=$rounds" -p "job_folder:=$out/job" \
   -p "stop_area_cm2:=$stop_area"
 

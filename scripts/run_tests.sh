@@ -7,4 +7,7 @@ cd "$here"
 bash scripts/setup_env.sh
 venv="${CLEANING_CELL_VENV:-$here/.venv}"
 "$venv/bin/ruff" check cleaning_cell test bench
-exec "$venv/bin/python" -m pytest "$@"
+if [ $# -gt 0 ]; then exec "$venv/bin/python" -m pytest "$@"; fi
+"$venv/bin/python" -m pytest
+# the driver contract suite once more, against kuka_bridge on the fake LBR iiwa arms (issue 13)
+CLEANING_CELL_DRIVER=kuka_bridge exec "$venv/bin/python" -m pytest test/contract
