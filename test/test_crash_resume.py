@@ -197,13 +197,17 @@ def check_complete(job: Job, state: dict, known_shortfall: str = '') -> None:
 
 
 def bookkeeping(job: Job, state: dict) -> None:
-    """Every planned pass exactly once in state['passes'], none aborted; the report writes."""
+    """Every planned pass exactly once in state['passes'], none aborted (one with nothing
+    reachable refused); the report writes."""
     done = [(p['round'], p['setup_index'], p['pass_number']) for p in state['passes']]
     assert len(done) == len(set(done)), done                    # none twice
     planned = {(p['round'], k, i) for p in state['plans'] for k, n in enumerate(p['passes'])
                for i in range(1, n + 1)}
     assert set(done) == planned, (done, planned)                # none skipped
-    assert all(p['outcome'] in ('succeeded', 'partial') for p in state['passes']), [
+    # none aborted; a pass of which nothing is reachable is refused (nothing moved)
+    assert all(p['outcome'] in ('succeeded', 'partial') or (
+        p['outcome'] == 'refused' and p['reason'].startswith('no patch of the pass is reachable'))
+        for p in state['passes']), [
         (p['round'], p['setup_index'], p['pass_number'], p['outcome'], p['reason'])
         for p in state['passes']]
     assert [p['round'] for p in state['plans']] == list(range(len(state['plans'])))
