@@ -8,6 +8,9 @@
 # F_z = 10 N and v = 0.3 of the maximum speed; v here is in m/s. A 30 N Lissajous at 7 Hz drives
 # the simulated arm past its joint speed limits at some poses (the driver aborts the path), so
 # the default is a 20 N sine at 7 Hz; parameter learning explores the rest.
+part:
+  force_limit: 40.0       # N, the part's damage limit: the trajectory generator sends no contact
+                          # path with a higher normal_force (learning.yaml bounds it the same)
 process:
   speed: 0.02             # v, m/s along the path (keep = planner.yaml cost.tool_speed)
   normal_force: 10.0      # F_z, N along the tool axis

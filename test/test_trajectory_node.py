@@ -294,6 +294,17 @@ def test_requests_refused_with_reasons_and_a_refused_command_recovered_from(ros,
         park = probe.request(action='park')
         assert park['outcome'] == 'succeeded', park
         assert {c['kind'] for c in park['commands']} <= {'park'}
+        # a pressing force over the part's damage limit: refused with the limit's source
+        from rclpy.parameter import Parameter  # noqa: PLC0415
+        from rclpy.parameter_client import AsyncParameterClient  # noqa: PLC0415
+
+        params = AsyncParameterClient(probe.node, 'trajectory_generator')
+        probe.wait(params.services_are_ready, 30, 'the generator parameter services')
+        fut = params.set_parameters([Parameter('process.normal_force', value=95.0)])
+        probe.wait(fut.done, 30, 'set_parameters')
+        res = fut.result().results[0]
+        assert not res.successful and res.reason.startswith(
+            "process.normal_force 95 N is over the part's force limit 40 N ("), res.reason
         # a setup pose outside the cell: rejected with its value, the previous plan stays
         far = cv.pose_array_from_matrices([make_transform((1e300, 0.0, 0.4))], 'world')
         probe.pub_setups.publish(far)
@@ -314,3 +325,17 @@ def test_requests_refused_with_reasons_and_a_refused_command_recovered_from(ros,
         probe.node.destroy_node()
         codes = [gen.stop(), drv.stop()]
     assert codes == [0, 0], gen.output()[-2000:] + drv.output()[-2000:]
+
+
+def test_a_start_up_force_over_the_parts_limit_is_one_line_exit_2():
+    import subprocess  # noqa: PLC0415
+
+    run = subprocess.run([sys.executable, '-m', 'cleaning_cell.nodes.trajectory_generator',
+                          '--ros-args', '-p', 'process.normal_force:=95.0'],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    errors = [ln for ln in run.stderr.splitlines() if ln and not ln.startswith('[INFO]')]
+    assert errors == [
+        "trajectory_generator: parameter process.normal_force = 95 N is over the part's force "
+        f"limit 40 N ({Path(__file__).resolve().parents[1] / 'config' / 'process.yaml'} "
+        "part.force_limit)"], run.stderr

@@ -76,7 +76,7 @@ from cleaning_cell.core.robots import load_robot
 from cleaning_cell.core.transforms import invert, rotation_angle
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
-from cleaning_cell.nodes.node_main import run_node
+from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import COMMAND, LATCHED
 from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
@@ -195,8 +195,13 @@ class TrajectoryGenerator(Node):
                         'learned_process.yaml of learn_parameters); default config/process.yaml',
             read_only=True))
         process_file = self.get_parameter('process_file').value or 'process.yaml'
-        defaults = process_from_config(load_config(process_file))
+        proc_cfg = load_config(process_file)
+        defaults = process_from_config(proc_cfg)
         self.get_logger().info(f'process parameters from {process_file}: {defaults.as_dict()}')
+        # the part's damage limit: no contact path is sent with a higher pressing force
+        self.force_limit = proc_cfg.get_float('part.force_limit', 100.0, lo=0.0, hi=100.0)
+        self._force_source = f'{proc_cfg.source} part.force_limit'
+
         for name, (lo, hi) in LIMITS.items():
             self.declare_parameter(f'process.{name}', float(getattr(defaults, name)), d(
                 description=f'process parameter {name} sent with every contact path',
@@ -205,6 +210,11 @@ class TrajectoryGenerator(Node):
         for name, choices in CHOICES.items():
             self.declare_parameter(f'process.{name}', getattr(defaults, name),
                                    d(description=f'process parameter {name}: {list(choices)}'))
+        force = float(self.get_parameter('process.normal_force').value)
+        if force > self.force_limit:
+            raise StartupError(f'parameter process.normal_force = {force:g} N is over the '
+                               f'part\'s force limit {self.force_limit:g} N '
+                               f'({self._force_source})')
 
     def _process(self) -> ProcessParameters:
         values = {n: float(self.get_parameter(f'process.{n}').value) for n in LIMITS}
@@ -226,6 +236,12 @@ class TrajectoryGenerator(Node):
                 validate_process(values, 'trajectory_generator')
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+            force = values.get('normal_force')
+            if force is not None and force > self.force_limit:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'process.normal_force {force:g} N is over the part\'s force limit '
+                           f'{self.force_limit:g} N ({self._force_source}); lower it')
             if self._busy is not None:
                 return SetParametersResult(successful=False,
                                            reason='a pass is running: process parameters '
