@@ -132,7 +132,7 @@ def test_node_empty_unreachable_and_rejected_maps():
     ('search.time_limit:=0.0', 'setup_planner: parameter search.time_limit: value 0.0 outside '
                                '[0.01, 3600]'),
     ('search.time_limit:=5000.0', 'value 5000.0 outside [0.01, 3600]'),
-    ('search.time_limit:=fast', "value 'fast' must be float like the default 10.0"),
+    ('search.time_limit:=fast', "value 'fast' must be float like the default 60.0"),
 ])
 def test_bad_start_up_parameter_is_one_line_and_exit_2(arg, expected):
     res = subprocess.run([sys.executable, '-m', 'cleaning_cell.nodes.setup_planner',
