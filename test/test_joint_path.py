@@ -1,4 +1,6 @@
 """Joint-space solution: IK along paths with continuity, limits, tilt, holder target, timing."""
+import dataclasses
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -172,7 +174,10 @@ def test_every_waypoint_within_tilt_limits_and_step(name, cleaner):
 
 def test_unreachable_patches_are_reported_by_id(cleaner):
     mesh = make_surface('demo_bowl')
-    planner = PassPlanner(mesh, cleaner)
+    # reach alone (the tool-side check off: in this tilted pose it also refuses the few
+    # waypoints the arm reaches, the tool's body would touch the wall beside them)
+    planner = PassPlanner(mesh, cleaner, dataclasses.replace(settings_from_config(),
+                                                             tool_side_depth=np.inf))
     c = mesh.face_centroids
     target = np.flatnonzero(np.linalg.norm(c[:, :2] - [0.0, -0.05], axis=1) < 0.06)
     # tilted away from the cleaner: the far side of the bowl is out of reach
