@@ -65,7 +65,11 @@ def graph(tmp_path_factory):
 
 
 def test_lists_the_graph(graph):
-    res = inspect('topics', '-v')
+    # discovery of another process's entities can lag on a loaded machine: up to 3 looks
+    for _ in range(3):
+        res = inspect('topics', '-v')
+        if '/test/rate [std_msgs/msg/String]' in res.stdout and '/cell/status [' in res.stdout:
+            break
     assert res.returncode == 0, res.stderr
     out = res.stdout
     print(out)

@@ -196,7 +196,7 @@ class DriverArms:
     def _wait_listener(self, pub, topic: str, timeout: float) -> bool:
         """The driver subscribes to ``topic`` and every subscriber is matched to ``pub``."""
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not self.closing.is_set():
             infos = self.node.get_subscriptions_info_by_topic(self.node.resolve_topic_name(topic))
             if infos and pub.get_subscription_count() >= len(infos):
                 return True
@@ -270,6 +270,8 @@ class DriverArms:
         values = driver_parameters(process)
         if values == self._process_sent:
             return ''
+        if self.closing.is_set():
+            return 'not set: the node is shutting down'
         if not self.param_client.wait_for_service(timeout_sec=timeout):
             return f'{self.driver_node}/set_parameters is not available within {timeout:g} s'
         req = SetParameters.Request()
@@ -277,8 +279,10 @@ class DriverArms:
         done = threading.Event()
         future = self.param_client.call_async(req)
         future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            return f'{self.driver_node}/set_parameters did not answer within {timeout:g} s'
+        end = time.monotonic() + timeout
+        while not done.wait(0.1):
+            if self.closing.is_set() or time.monotonic() > end:
+                return f'{self.driver_node}/set_parameters did not answer within {timeout:g} s'
         bad = [r.reason for r in future.result().results if not r.successful]
         if bad:
             return f'the driver refused the process parameters: {"; ".join(bad)}'

@@ -425,11 +425,16 @@ class TrajectoryGenerator(Node):
         except DriverLostError as exc:      # no joint states: the driver is gone
             outcome, reason = 'aborted', str(exc)
         except Exception as exc:  # a bug must not kill the node: report it
-            self.get_logger().error(f'request {req.get("request_id")!r}: {exc!r}')
+            if not self.arms.closing.is_set():      # (not the node going away under it)
+                self.get_logger().error(f'request {req.get("request_id")!r}: {exc!r}')
             outcome, reason = 'aborted', f'internal error: {exc!r}'
         commands = [c.as_dict() for c in first] + commands
-        self._reply(req, outcome, reason, plan, commands, holder_moved, time.monotonic() - t0,
-                    final=True)
+        try:
+            self._reply(req, outcome, reason, plan, commands, holder_moved,
+                        time.monotonic() - t0, final=True)
+        except Exception:  # noqa: BLE001 - the node went away under a request still waiting
+            if not self.arms.closing.is_set():
+                raise
 
     def _present(self, k: int) -> tuple[str, str, list[dict]]:
         if self.setups is None or not 0 <= k < len(self.setups):
