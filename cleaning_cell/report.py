@@ -76,6 +76,7 @@ def _plots(out: Path, state: dict, images: list) -> list[str]:
         if all(o.get('evaluation') for o in obs):
             ax.plot(x, [o['evaluation']['area_needing_a_pass_cm2'] for o in obs], 's--',
                     label='ground truth (sim)')
+        ax.set_xticks(x)                          # observations are whole numbers
         ax.set_xlabel('observation')
         ax.set_ylabel('stained area, cm$^2$')
         ax.legend()
