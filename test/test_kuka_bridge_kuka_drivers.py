@@ -22,7 +22,10 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 def test_kuka_drivers_configuration_activates_the_robot_managers():
     """stack:=kuka_drivers on both sides: the bridge drives each lifecycle robot_manager to
     active, then moves an arm; the wrench comes from the external joint torques."""
+    # state loss is test_kuka_bridge's subject: here a stalled process (the shared 2-core CI
+    # machine) must not count as a lost stream
     proc, probe, _ = start_rig('--no-camera', '--bridge-args', '-p', 'stack:=kuka_drivers',
+                               '-p', 'state_timeout:=3.0',
                                '--fake-args', '-p', 'stack:=kuka_drivers')
     try:
         def active():
@@ -38,7 +41,7 @@ def test_kuka_drivers_configuration_activates_the_robot_managers():
         target = q0.copy()
         target[6] += 0.2
         res = probe.send_trajectory('holder', names, [1.0], [target])
-        assert res['outcome'] == 'succeeded', res
+        assert res['outcome'] == 'succeeded', f"{res.get('reason')!r} {res}"
         probe.wait(lambda: len(probe.wrenches) > 5, 20, 'cleaner/tcp_wrench')
         assert abs(probe.wrenches[-1].wrench.force.z) < 3.0    # nothing touches the tool
     finally:

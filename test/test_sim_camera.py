@@ -75,6 +75,20 @@ def test_depth_noise_grows_with_depth_and_is_seeded(cell):
     assert np.isnan(da[~ok]).all()
 
 
+def test_frame_noise_depends_on_the_sim_time_not_on_earlier_frames(cell):
+    """The driver renders on a wall-clock timer as well as on request: the frame at a given
+    simulated instant must not depend on how many frames came before it."""
+    a = Camera(cell.camera.model, 0.002, seed=3)
+    b = Camera(cell.camera.model, 0.002, seed=3)
+    for _ in range(3):
+        b.capture(cell.world.client, 1.0)
+    np.testing.assert_array_equal(a.capture(cell.world.client, 2.5).depth,
+                                  b.capture(cell.world.client, 2.5).depth)
+    d1, d2 = a.capture(cell.world.client, 1.0).depth, a.capture(cell.world.client, 2.5).depth
+    ok = np.isfinite(d1)
+    assert (d1[ok] != d2[ok]).mean() > 0.9              # another instant, other noise
+
+
 def test_colour_under_a_triangle_follows_its_stain(cell):
     frame = cell.capture()
     cam = cell.camera.model

@@ -47,7 +47,11 @@ class Camera:
     Args:
         model: intrinsics and pose (``camera_from_config``).
         sigma_at_1m: depth noise at 1 m, metres (sigma grows with z^2).
-        seed: noise seed.
+        seed: noise seed. Each frame's noise is drawn from a generator seeded by
+            (seed, sim time in microseconds): the same scene at the same simulated instant
+            gives the same frame however many frames were rendered before it (the driver
+            also renders on a wall-clock timer, so a shared stream would make an observation
+            depend on process timing).
         light_direction, ambient, diffuse, specular: TinyRenderer lighting.
     """
 
@@ -56,7 +60,7 @@ class Camera:
                  diffuse: float = 0.45, specular: float = 0.0):
         self.model = model
         self.sigma_at_1m = float(sigma_at_1m)
-        self.rng = np.random.default_rng(seed)
+        self.seed = int(seed)
         self._proj = opengl_projection_matrix(model)
         self._view = opengl_view_matrix(model.T_world_camera)
         self._light = [float(v) for v in np.asarray(light_direction, float).reshape(3)]
@@ -87,8 +91,10 @@ class Camera:
         return rgb, depth, np.asarray(seg, np.int32).reshape(m.height, m.width)
 
     def capture(self, client: int, sim_time: float = 0.0) -> Frame:
-        """Render, add seeded depth noise, back-project to the organised cloud."""
+        """Render, add depth noise seeded by (seed, sim_time s), back-project to the
+        organised cloud."""
         rgb, depth, seg = self.render(client)
-        noisy = add_depth_noise(depth, self.sigma_at_1m, self.rng)
+        rng = np.random.default_rng([self.seed, int(round(float(sim_time) * 1e6))])
+        noisy = add_depth_noise(depth, self.sigma_at_1m, rng)
         points = backproject(self.model, noisy).astype(np.float32)
         return Frame(rgb, noisy, points, seg, sim_time)
