@@ -125,8 +125,12 @@ class SimDriver(Node):
         self._lock = threading.Lock()       # _active, _stop_epoch, _stop
         self._gt_lock = threading.Lock()
         self._gt_dirty = True
-        rate = self.get_parameter('state_rate').value
-        self.create_timer(1.0 / rate, self.publish_state)
+        # the state is published by the worker thread (between commands, and from the
+        # simulation loop of a motion), not by a timer: a 50 Hz timer woke the executor and
+        # took the GIL from the stepping thread 50 times a second, which made the sim's
+        # motions 1.5-2x slower than the same motions in one process
+        self._state_period = 1.0 / float(self.get_parameter('state_rate').value)
+        self._next_state = 0.0              # monotonic s when the state is due again
         self.create_timer(0.5, self.publish_status)
         cam_rate = self.get_parameter('camera_rate').value
         if cam_rate > 0:
@@ -175,7 +179,7 @@ class SimDriver(Node):
         self._declare('realtime', sim_cfg.get_bool('physics.realtime'),
                       d(description='pace motions to the wall clock'))
         lo, hi = RATE_LIMITS['state_rate']
-        self._declare('state_rate', 50.0, d(
+        self._declare('state_rate', 20.0, d(
             description=f'joint state / TCP / wrench publishing rate, Hz, in [{lo:g}, {hi:g}]'
                         + fixed, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
             floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
@@ -346,9 +350,12 @@ class SimDriver(Node):
     # ------------------------------------------------------------------ worker
     def _work(self) -> None:
         while not self._closing.is_set():
+            wait = min(0.1, max(0.0, self._next_state - time.monotonic()))
             try:
-                cmd = self._queue.get(timeout=0.1)
+                cmd = self._queue.get(timeout=wait) if wait > 0 else self._queue.get_nowait()
             except queue.Empty:
+                if time.monotonic() >= self._next_state and not self._closing.is_set():
+                    self.publish_state()
                 continue
             if cmd is None:
                 return
@@ -373,10 +380,10 @@ class SimDriver(Node):
         t0 = time.monotonic()
         try:
             if cmd.kind == 'trajectory':
-                res = self.sim.move_joints(cmd.arm, *cmd.data, stop=self._stop.is_set)
+                res = self.sim.move_joints(cmd.arm, *cmd.data, stop=self._motion_step)
             else:
                 res = self.sim.run_contact_path(*cmd.data, self.process(),
-                                                stop=self._stop.is_set)
+                                                stop=self._motion_step)
         except Exception as exc:  # noqa: BLE001 - a bug must not kill the driver: report it
             self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
             res = MotionResult('aborted', f'internal error: {exc!r}')
@@ -391,6 +398,7 @@ class SimDriver(Node):
         self._last_problem[cmd.arm] = '' if res.ok else res.reason
         with self._gt_lock:
             self._gt_dirty = True
+        self.publish_state()             # where the motion ended, before its result
         self._publish_result(cmd, res)
         self.publish_ground_truth()
 
@@ -409,8 +417,18 @@ class SimDriver(Node):
         if not res.ok:
             self.get_logger().warn(f'{cmd.topic} {cmd.command_id} {res.outcome}: {res.reason}')
 
+    def _motion_step(self) -> bool:
+        """Called by the sim at every simulation step of a motion (worker thread): publish
+        the state when it is due (``state_rate``, wall clock); True = stop now."""
+        if time.monotonic() >= self._next_state:
+            self.publish_state()
+        return self._stop.is_set()
+
     # ------------------------------------------------------------------ state out
     def publish_state(self) -> None:
+        """Joint states, TCP poses and the wrench, one stamp (the worker thread calls it at
+        ``state_rate``)."""
+        self._next_state = time.monotonic() + self._state_period
         stamp = self.get_clock().now().to_msg()
         for arm in ARMS:
             self.pub_js[arm].publish(cv.joint_state(

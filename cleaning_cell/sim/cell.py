@@ -130,6 +130,7 @@ class SimCell:
         self.stain = StainState(centroids, normals, thickness, self.abrasion,
                                 self.sim.get_float('tool.face_band', lo=0.0, hi=0.05))
         self._shown_version = self.stain.version
+        self._frame: tuple[tuple, Frame] | None = None     # (scene key, its frame)
         self.surface = SurfaceQuery(vertices, faces, self.world.part_pose)
         self.force = 0.0
         for arm in ARMS:
@@ -319,12 +320,20 @@ class SimCell:
         self.force = force
 
     def capture(self) -> Frame:
-        """Render a fresh RGB-D frame now (the stain texture shows the current thickness)."""
+        """The RGB-D frame of the cell now (the stain texture shows the current thickness).
+        Rendered again only when the scene changed (sim time, stain, joint positions): the
+        frame of an unchanged scene is the same frame (its noise is seeded by the sim time)."""
         with self.lock:
+            key = (self.time, self.stain.version,
+                   *(self.world.joint_positions(a).tobytes() for a in ARMS))
+            if self._frame is not None and self._frame[0] == key:
+                return self._frame[1]
             if self.stain.version != self._shown_version:
                 self.world.texture.update(self.stain.thickness)
                 self._shown_version = self.stain.version
-            return self.camera.capture(self.world.client, self.time)
+            frame = self.camera.capture(self.world.client, self.time)
+            self._frame = (key, frame)
+            return frame
 
     def close(self) -> None:
         with self.lock:
