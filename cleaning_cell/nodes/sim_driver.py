@@ -398,8 +398,8 @@ class SimDriver(Node):
         self._last_problem[cmd.arm] = '' if res.ok else res.reason
         with self._gt_lock:
             self._gt_dirty = True
-        self.publish_state()             # where the motion ended, before its result
         self._publish_result(cmd, res)
+        self.publish_state()             # at once: the first state after a result is fresh
         self.publish_ground_truth()
 
     def _publish_result(self, cmd: Command, res: MotionResult) -> None:
@@ -540,7 +540,7 @@ def _replace(settings, **changes):
 def main(args: list[str] | None = None) -> None:
     """Run the node until SIGINT or SIGTERM (exit 0); bad start-up input: one line on
     stderr, exit 2 (nodes/node_main.py)."""
-    run_node('sim_driver', SimDriver, threads=2, startup_errors=(StateFileError,), args=args)
+    run_node('sim_driver', SimDriver, threads=1, startup_errors=(StateFileError,), args=args)
 
 
 if __name__ == '__main__':
