@@ -109,8 +109,9 @@ class SimDriver(Node):
         self.create_service(Trigger, 'camera/capture', self.on_capture)
         # sim only (parameter learning's fresh coupon): re-apply the part's stain
         self.create_service(Trigger, 'sim/repaint', self.on_repaint)
-        # its own callback group (and executor thread): a stop is answered at once, also while
-        # a camera frame is being rendered and published
+        # the executor has one thread (motions run in the worker thread): a stop that comes
+        # while a camera frame is rendered and published (about 0.1 s) waits for it; its own
+        # callback group lets a multi-threaded executor answer it at once
         self.create_service(Trigger, 'driver/stop', self.on_stop,
                             callback_group=MutuallyExclusiveCallbackGroup())
 
