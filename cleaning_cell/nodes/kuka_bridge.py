@@ -27,12 +27,9 @@ s aborts the arm's motion and refuses commands until the stream is back.
 """
 from __future__ import annotations
 
-import itertools
 import math
-import queue
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -73,6 +70,7 @@ from cleaning_cell.core.oscillation import (
 )
 from cleaning_cell.core.robots import RobotModel, load_robot
 from cleaning_cell.core.transforms import invert, make_transform
+from cleaning_cell.nodes.driver_commands import Command, DriverCommands
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import COMMAND, SENSOR
 from cleaning_cell.sim.abrasion import check_process_value
@@ -95,18 +93,6 @@ ROBOT_COMMAND = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ROBOT_STATE = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 SETTLE_TOLERANCE = 0.01   # rad, a forwarded trajectory is done when every joint is this close
 SETTLE_TIMEOUT = 2.0      # s after its end time
-
-
-@dataclass
-class Command:
-    """One queued command: topic it came on, id (its header stamp), arm, payload."""
-
-    topic: str
-    command_id: str
-    arm: str
-    kind: str                       # 'trajectory' | 'contact'
-    data: tuple = field(default_factory=tuple)
-    stop_epoch: int = 0
 
 
 class _ArmShim:
@@ -150,7 +136,7 @@ class ArmLink:
             return None if self.q is None else self.q.copy()
 
 
-class KukaBridge(Node):
+class KukaBridge(DriverCommands, Node):
     """The driver contract over two LBR iiwa arms' ROS 2 stacks (module docstring)."""
 
     def __init__(self) -> None:
@@ -206,21 +192,9 @@ class KukaBridge(Node):
         self.create_service(Trigger, 'driver/stop', self.on_stop,
                             callback_group=MutuallyExclusiveCallbackGroup())
 
-        self._queue: queue.Queue[Command | None] = queue.Queue(maxsize=64)
-        self._stop = threading.Event()
-        self._closing = threading.Event()
-        self._active: Command | None = None
-        self._stop_epoch = 0
-        self._stop_time = 0.0
-        self._hold_latency = 0.0
-        self._zero_ids = itertools.count(1)
-        self._last_problem = {a: '' for a in ARMS}
-        self._lock = threading.Lock()
         self.create_timer(self.dt, self.watch_states, callback_group=state_group)
         self.create_timer(0.5, self.publish_status)
-        self._worker = threading.Thread(target=self._work, name='kuka_bridge_worker',
-                                        daemon=True)
-        self._worker.start()
+        self._init_commands(NAME, ARMS)
         self._lifecycle_thread = None
         if self.stack['lifecycle'] and self.get_parameter('lifecycle.manage').value:
             self._lifecycle_thread = threading.Thread(target=self._drive_lifecycle,
@@ -525,76 +499,26 @@ class KukaBridge(Node):
                                            throttle_duration_sec=5.0)
             time.sleep(0.2)
 
-    # ------------------------------------------------------------------ commands in
-    def _command_id(self, stamp) -> str:
-        cid = cv.stamp_id(stamp)
-        if stamp.sec == 0 and stamp.nanosec == 0:
-            cid = f'{cid}#{next(self._zero_ids)}'
-        return cid
+    # ------------------------------------------------------------------ driver contract
+    # (nodes/driver_commands.py: queue, worker, stop and results; these are its hooks)
+    def _refusal(self, cmd: Command) -> str:
+        return self.unavailable(cmd.arm) or (self.unavailable('holder')
+                                             if cmd.kind == 'contact' else '')
 
-    def on_joint_trajectory(self, arm: str, msg: JointTrajectory) -> None:
-        cid = self._command_id(msg.header.stamp)
-        cmd = Command(f'{arm}/joint_trajectory', cid, arm, 'trajectory')
-        try:
-            names, times, positions, _ = cv.arrays_from_joint_trajectory(msg)
-        except ValueError as exc:
-            self._publish_result(cmd, MotionResult('refused', str(exc)))
-            return
-        cmd.data = (names, times, positions)
-        self._enqueue(cmd)
+    def _halt(self, arm: str) -> bool:
+        self.hold(arm)
+        return True
 
-    def on_contact_path(self, msg: Path) -> None:
-        cid = self._command_id(msg.header.stamp)
-        cmd = Command('cleaner/contact_path', cid, 'cleaner', 'contact')
-        if msg.header.frame_id not in ('', 'world'):
-            self._publish_result(cmd, MotionResult(
-                'refused', f'contact path frame {msg.header.frame_id!r}: expected world'))
-            return
-        try:
-            times, poses = cv.poses_from_path(msg)
-        except ValueError as exc:
-            self._publish_result(cmd, MotionResult('refused', f'bad contact path: {exc}'))
-            return
-        cmd.data = (times, poses)
-        self._enqueue(cmd)
+    def _on_internal_error(self, cmd: Command) -> None:
+        self.hold(cmd.arm)
 
-    def _enqueue(self, cmd: Command) -> None:
-        why = self.unavailable(cmd.arm) or (self.unavailable('holder')
-                                            if cmd.kind == 'contact' else '')
+    def _execute(self, cmd: Command) -> MotionResult:
+        why = self.unavailable(cmd.arm)
         if why:
-            self._publish_result(cmd, MotionResult('refused', why))
-            return
-        with self._lock:
-            cmd.stop_epoch = self._stop_epoch
-        try:
-            self._queue.put_nowait(cmd)
-        except queue.Full:
-            self._publish_result(cmd, MotionResult('refused', 'command queue full (64)'))
-
-    def on_stop(self, request, response):
-        t0 = time.monotonic()
-        with self._lock:
-            self._stop_epoch += 1
-            active = self._active
-            self._stop_time = t0
-            self._stop.set()
-        if active is not None:                  # halt now, not at the worker's next period
-            self.hold(active.arm)
-            self._hold_latency = time.monotonic() - t0
-        dropped = 0
-        while True:
-            try:
-                cmd = self._queue.get_nowait()
-            except queue.Empty:
-                break
-            if cmd is not None:
-                dropped += 1
-                self._publish_result(cmd, MotionResult('aborted', 'stopped by driver/stop '
-                                                       'before it started'))
-        response.success = True
-        what = f'{active.topic} {active.command_id}' if active else 'nothing'
-        response.message = f'stopped {what}; {dropped} queued commands dropped'
-        return response
+            return MotionResult('refused', why)
+        if cmd.kind == 'trajectory':
+            return self._run_trajectory(cmd.arm, *cmd.data)
+        return self._run_contact(*cmd.data)
 
     # ------------------------------------------------------------------ robot side out
     def send_point(self, arm: str, q: np.ndarray, after: float) -> None:
@@ -644,56 +568,6 @@ class KukaBridge(Node):
         with link.lock:
             link.last_cmd = Q[-1]
             link.sent = (time.monotonic(), np.asarray(t, float), np.asarray(Q, float))
-
-    # ------------------------------------------------------------------ worker
-    def _work(self) -> None:
-        while not self._closing.is_set():
-            try:
-                cmd = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if cmd is None:
-                return
-            try:
-                self._run(cmd)
-            except Exception as exc:  # noqa: BLE001 - the worker must not die silently
-                self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
-
-    def _run(self, cmd: Command) -> None:
-        with self._lock:
-            started = cmd.stop_epoch == self._stop_epoch and not self._closing.is_set()
-            if started:
-                self._stop.clear()
-                self._active = cmd
-        if not started:
-            reason = ('driver shutting down' if self._closing.is_set()
-                      else 'stopped by driver/stop before it started')
-            self._publish_result(cmd, MotionResult('aborted', reason))
-            return
-        t0 = time.monotonic()
-        try:
-            why = self.unavailable(cmd.arm)
-            if why:
-                res = MotionResult('refused', why)
-            elif cmd.kind == 'trajectory':
-                res = self._run_trajectory(cmd.arm, *cmd.data)
-            else:
-                res = self._run_contact(*cmd.data)
-        except Exception as exc:  # noqa: BLE001 - a bug must not kill the bridge: report it
-            self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
-            self.hold(cmd.arm)
-            res = MotionResult('aborted', f'internal error: {exc!r}')
-        res.values.setdefault('wall_time', round(time.monotonic() - t0, 4))
-        if self._closing.is_set() and res.outcome == 'aborted':
-            res.reason = res.reason.replace('stopped by driver/stop',
-                                            'stopped: driver shutting down')
-        with self._lock:
-            self._active = None
-            if self._stop.is_set() and res.outcome == 'aborted':
-                res.values['stop_latency'] = round(time.monotonic() - self._stop_time, 4)
-                res.values['hold_latency'] = round(self._hold_latency, 5)
-        self._last_problem[cmd.arm] = '' if res.ok else res.reason
-        self._publish_result(cmd, res)
 
     def _interrupted(self, arm: str, also: tuple[str, ...] = ()) -> str:
         """Why the running motion must stop now ('' if it may go on)."""
@@ -872,18 +746,6 @@ class KukaBridge(Node):
                       median_force=round(float(np.median(tail)) if tail.size else 0.0, 3),
                       set_force=proc.normal_force)
 
-    def _publish_result(self, cmd: Command, res: MotionResult) -> None:
-        level = {'succeeded': 'ok', 'refused': 'warn'}.get(res.outcome, 'error')
-        values = {'command_id': cmd.command_id, 'command': cmd.topic, 'outcome': res.outcome,
-                  'duration': float(res.duration), 'peak_force': float(res.peak_force),
-                  'reason': res.reason}
-        values.update({k: v for k, v in res.values.items() if k not in values})
-        self.pub_result.publish(cv.diagnostic_status(
-            f'{NAME}/result', level, f'{res.outcome}: {res.reason}' if res.reason
-            else res.outcome, values))
-        if not res.ok:
-            self.get_logger().warn(f'{cmd.topic} {cmd.command_id} {res.outcome}: {res.reason}')
-
     # ------------------------------------------------------------------ status
     def publish_status(self) -> None:
         active = self._active
@@ -909,18 +771,7 @@ class KukaBridge(Node):
 
     def shutdown(self) -> None:
         """Stop the running motion (hold), end the worker, destroy the node."""
-        self._closing.set()
-        with self._lock:
-            self._stop_epoch += 1
-            self._stop.set()
-            active = self._active
-        if active is not None:
-            self.hold(active.arm)
-        try:
-            self._queue.put_nowait(None)
-        except queue.Full:
-            pass
-        self._worker.join(timeout=10.0)
+        self._stop_worker()
         self.destroy_node()
 
 

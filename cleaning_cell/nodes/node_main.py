@@ -84,6 +84,11 @@ def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # the process is ending: a second SIGINT / SIGTERM (a second Ctrl-C, or one sent to
+        # the process group after one sent to the process) must not kill it with -2 / -15
+        # while the interpreter finalises (which restores the default handlers it set)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
         if code:
             raise SystemExit(code)
 

@@ -2,12 +2,9 @@
 camera, contact paths with process parameters) plus evaluation-only ground truth."""
 from __future__ import annotations
 
-import itertools
 import os
-import queue
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -30,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
 from cleaning_cell.core.oscillation import process_from_config
+from cleaning_cell.nodes.driver_commands import Command, DriverCommands
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
 from cleaning_cell.sim.abrasion import (
@@ -50,19 +48,7 @@ RATE_LIMITS = {'state_rate': (1.0, 1000.0), 'camera_rate': (0.0, 30.0)}   # Hz
 
 
 
-@dataclass
-class Command:
-    """One queued command: topic it came on, id (its header stamp), arm, payload."""
-
-    topic: str
-    command_id: str
-    arm: str
-    kind: str                       # 'trajectory' | 'contact'
-    data: tuple = field(default_factory=tuple)
-    stop_epoch: int = 0             # driver/stop calls before it was queued
-
-
-class SimDriver(Node):
+class SimDriver(DriverCommands, Node):
     """The sim cell as a driver node; the simulation runs in a worker thread so the node keeps
     answering (states, camera, stop, parameters) while a motion runs."""
 
@@ -115,15 +101,6 @@ class SimDriver(Node):
         self.create_service(Trigger, 'driver/stop', self.on_stop,
                             callback_group=MutuallyExclusiveCallbackGroup())
 
-        self._queue: queue.Queue[Command | None] = queue.Queue(maxsize=64)
-        self._stop = threading.Event()
-        self._closing = threading.Event()
-        self._active: Command | None = None
-        self._stop_epoch = 0                # driver/stop calls so far
-        self._stop_time = 0.0               # monotonic s of the last one
-        self._zero_ids = itertools.count(1)  # commands with a zero stamp so far
-        self._last_problem = {a: '' for a in ARMS}
-        self._lock = threading.Lock()       # _active, _stop_epoch, _stop
         self._gt_lock = threading.Lock()
         self._gt_dirty = True
         # the state is published by the worker thread (between commands, and from the
@@ -136,9 +113,7 @@ class SimDriver(Node):
         cam_rate = self.get_parameter('camera_rate').value
         if cam_rate > 0:
             self.create_timer(1.0 / cam_rate, self.publish_frame)
-        self._worker = threading.Thread(target=self._work, name='sim_driver_worker',
-                                        daemon=True)
-        self._worker.start()
+        self._init_commands('sim_driver', ARMS)
         self.publish_ground_truth()
         self.get_logger().info(
             f'sim cell ready: part with {len(self.sim.stain.thickness)} triangles, '
@@ -283,140 +258,28 @@ class SimDriver(Node):
                 return
             self.state_write_time = time.perf_counter() - t0
 
-    # ------------------------------------------------------------------ commands in
-    def _command_id(self, stamp) -> str:
-        """The header stamp ``<sec>.<nanosec>``; a zero stamp (the default) gets
-        ``0.000000000#<n>``, n counting such commands from 1, so results stay apart."""
-        cid = cv.stamp_id(stamp)
-        if stamp.sec == 0 and stamp.nanosec == 0:
-            cid = f'{cid}#{next(self._zero_ids)}'
-        return cid
+    # ------------------------------------------------------------------ driver contract
+    # (nodes/driver_commands.py: queue, worker, stop and results; these are its hooks)
+    def _execute(self, cmd: Command) -> MotionResult:
+        if cmd.kind == 'trajectory':
+            return self.sim.move_joints(cmd.arm, *cmd.data, stop=self._motion_step)
+        return self.sim.run_contact_path(*cmd.data, self.process(), stop=self._motion_step)
 
-    def on_joint_trajectory(self, arm: str, msg: JointTrajectory) -> None:
-        cid = self._command_id(msg.header.stamp)
-        topic = f'{arm}/joint_trajectory'
-        try:
-            names, times, positions, _ = cv.arrays_from_joint_trajectory(msg)
-        except ValueError as exc:
-            self._publish_result(Command(topic, cid, arm, 'trajectory'),
-                                 MotionResult('refused', str(exc)))
-            return
-        self._enqueue(Command(topic, cid, arm, 'trajectory', (names, times, positions)))
+    def _before_result(self) -> None:
+        self.persist()           # the state file is then true of the result too
 
-    def on_contact_path(self, msg: Path) -> None:
-        cid = self._command_id(msg.header.stamp)
-        cmd = Command('cleaner/contact_path', cid, 'cleaner', 'contact')
-        if msg.header.frame_id not in ('', 'world'):
-            self._publish_result(cmd, MotionResult(
-                'refused', f'contact path frame {msg.header.frame_id!r}: expected world'))
-            return
-        try:
-            times, poses = cv.poses_from_path(msg)
-        except ValueError as exc:
-            self._publish_result(cmd, MotionResult('refused', f'bad contact path: {exc}'))
-            return
-        cmd.data = (times, poses)
-        self._enqueue(cmd)
-
-    def _enqueue(self, cmd: Command) -> None:
-        with self._lock:
-            cmd.stop_epoch = self._stop_epoch
-        try:
-            self._queue.put_nowait(cmd)
-        except queue.Full:
-            self._publish_result(cmd, MotionResult('refused', 'command queue full (64)'))
-
-    def on_stop(self, request, response):
-        with self._lock:        # the worker cannot start a command in between
-            self._stop_epoch += 1
-            active = self._active
-            self._stop_time = time.monotonic()
-            self._stop.set()
-        dropped = 0
-        while True:
-            try:
-                cmd = self._queue.get_nowait()
-            except queue.Empty:
-                break
-            if cmd is not None:
-                dropped += 1
-                self._publish_result(cmd, MotionResult('aborted', 'stopped by driver/stop '
-                                                       'before it started'))
-        self.persist()
-        response.success = True
-        what = f'{active.topic} {active.command_id}' if active else 'nothing'
-        response.message = f'stopped {what}; {dropped} queued commands dropped'
-        return response
-
-    # ------------------------------------------------------------------ worker
-    def _work(self) -> None:
-        while not self._closing.is_set():
-            wait = min(0.1, max(0.0, self._next_state - time.monotonic()))
-            try:
-                cmd = self._queue.get(timeout=wait) if wait > 0 else self._queue.get_nowait()
-            except queue.Empty:
-                if time.monotonic() >= self._next_state and not self._closing.is_set():
-                    self.publish_state()
-                continue
-            if cmd is None:
-                return
-            try:
-                self._run(cmd)
-            except Exception as exc:  # noqa: BLE001 - the worker must not die silently
-                self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
-
-    def _run(self, cmd: Command) -> None:
-        with self._lock:
-            if cmd.stop_epoch != self._stop_epoch or self._closing.is_set():
-                started = False
-            else:
-                started = True
-                self._stop.clear()
-                self._active = cmd
-        if not started:   # a driver/stop (or the shutdown) came after it was queued
-            reason = ('driver shutting down' if self._closing.is_set()
-                      else 'stopped by driver/stop before it started')
-            self._publish_result(cmd, MotionResult('aborted', reason))
-            return
-        t0 = time.monotonic()
-        try:
-            if cmd.kind == 'trajectory':
-                res = self.sim.move_joints(cmd.arm, *cmd.data, stop=self._motion_step)
-            else:
-                res = self.sim.run_contact_path(*cmd.data, self.process(),
-                                                stop=self._motion_step)
-        except Exception as exc:  # noqa: BLE001 - a bug must not kill the driver: report it
-            self.get_logger().error(f'{cmd.topic} {cmd.command_id}: {exc!r}')
-            res = MotionResult('aborted', f'internal error: {exc!r}')
-        res.values.setdefault('wall_time', round(time.monotonic() - t0, 4))
-        if self._closing.is_set() and res.outcome == 'aborted':
-            res.reason = res.reason.replace('stopped by driver/stop',
-                                            'stopped: driver shutting down')
-        with self._lock:
-            self._active = None
-            if self._stop.is_set() and res.outcome == 'aborted':   # s from the stop request
-                res.values['stop_latency'] = round(time.monotonic() - self._stop_time, 4)
-        self._last_problem[cmd.arm] = '' if res.ok else res.reason
+    def _after_result(self, cmd: Command, res: MotionResult) -> None:
         with self._gt_lock:
             self._gt_dirty = True
-        self._publish_result(cmd, res)
         self.publish_state()             # at once: the first state after a result is fresh
         self.publish_ground_truth()
 
-    def _publish_result(self, cmd: Command, res: MotionResult) -> None:
-        """Persist the state (the result is then true of the file too), publish the result."""
-        self.persist()
-        level = {'succeeded': 'ok', 'refused': 'warn'}.get(res.outcome, 'error')
-        values = {'command_id': cmd.command_id, 'command': cmd.topic, 'outcome': res.outcome,
-                  'duration': float(res.duration), 'peak_force': float(res.peak_force),
-                  'reason': res.reason}
-        values.update({k: v for k, v in res.values.items() if k not in values})
-        msg = cv.diagnostic_status('sim_driver/result', level,
-                                   f'{res.outcome}: {res.reason}' if res.reason else res.outcome,
-                                   values)
-        self.pub_result.publish(msg)
-        if not res.ok:
-            self.get_logger().warn(f'{cmd.topic} {cmd.command_id} {res.outcome}: {res.reason}')
+    def _idle_wait(self) -> float:
+        return min(0.1, max(0.0, self._next_state - time.monotonic()))
+
+    def _on_idle(self) -> None:
+        if time.monotonic() >= self._next_state:
+            self.publish_state()
 
     def _motion_step(self) -> bool:
         """Called by the sim at every simulation step of a motion (worker thread): publish
@@ -518,15 +381,7 @@ class SimDriver(Node):
     def shutdown(self) -> None:
         """Stop the running motion and the worker (its results still published), write the
         state, destroy the node. Call while the context is still valid."""
-        self._closing.set()
-        with self._lock:
-            self._stop_epoch += 1
-            self._stop.set()
-        try:
-            self._queue.put_nowait(None)
-        except queue.Full:
-            pass
-        self._worker.join(timeout=10.0)
+        self._stop_worker()
         self.persist()
         self.sim.close()
         self.destroy_node()

@@ -43,7 +43,11 @@ def main(argv: list[str]) -> int:
         procs.append(subprocess.Popen([py, '-m', 'cleaning_cell.tools.fake_camera']))
     while stop['sig'] is None and all(p.poll() is None for p in procs):
         time.sleep(0.05)
-    for p in procs:                  # a group signal reached them too; a lone one did not
+    deadline = time.monotonic() + 3.0   # a group signal reached them too: they end by then
+    while stop['sig'] is not None and time.monotonic() < deadline and any(
+            p.poll() is None for p in procs):
+        time.sleep(0.05)
+    for p in procs:                  # a lone signal (to this process only) did not reach them
         if p.poll() is None and stop['sig'] is not None:
             try:
                 os.kill(p.pid, stop['sig'])
