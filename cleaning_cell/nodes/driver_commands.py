@@ -27,9 +27,16 @@ import time
 from dataclasses import dataclass, field
 
 from nav_msgs.msg import Path
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
+from cleaning_cell.config import load_config
+from cleaning_cell.core.oscillation import PATTERNS, PLANES, PROCESS_LIMITS, process_from_config
+from cleaning_cell.nodes.node_main import StartupError
+from cleaning_cell.sim.abrasion import check_process_value
 from cleaning_cell.sim.motion import MotionResult
 
 QUEUE_SIZE = 64
@@ -92,6 +99,57 @@ class DriverCommands:
 
     def _on_idle(self) -> None:
         pass
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self, name: str, default, descriptor: ParameterDescriptor):
+        """declare_parameter, a refused start-up value raised as StartupError naming it (an
+        integer given for a double, ``state_rate:=10``, is taken as that float)."""
+        override = self._parameter_overrides.get(name)
+        value = override.value if override is not None else default
+        if (descriptor.type == ParameterType.PARAMETER_DOUBLE and override is not None
+                and override.type_ == Parameter.Type.INTEGER):
+            value = float(value)
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
+        for r in descriptor.floating_point_range:
+            if (isinstance(value, (int, float)) and not isinstance(value, bool)
+                    and not r.from_value <= value <= r.to_value):
+                raise StartupError(f'parameter {name} = {value!r} outside '
+                                   f'[{r.from_value:g}, {r.to_value:g}]')
+        try:
+            return self.declare_parameter(name, default, descriptor)
+        except ParameterException as exc:
+            reason = str(exc).removesuffix(f': {name}')
+            raise StartupError(f'parameter {name} = {value!r} refused: {reason}') from None
+
+    def _declare_process_parameters(self) -> None:
+        """``process.*``, the contract's process parameters: process.yaml's values as the
+        defaults, PROCESS_LIMITS' ranges; a bad start-up value raises StartupError."""
+        defaults = process_from_config(load_config('process.yaml'))   # the cell's defaults
+        for name, (lo, hi, unit, text) in PROCESS_LIMITS.items():
+            self._declare(f'process.{name}', float(getattr(defaults, name)), ParameterDescriptor(
+                description=f'{text} [{unit}]', type=ParameterType.PARAMETER_DOUBLE,
+                floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
+        self._declare('process.oscillation', defaults.oscillation, ParameterDescriptor(
+            description=f'force oscillation pattern: {list(PATTERNS)}'))
+        self._declare('process.plane', defaults.plane, ParameterDescriptor(
+            description=f'oscillation plane of the tool frame: {list(PLANES)}'))
+        # what the descriptors cannot say (a choice of strings), checked as at run time
+        for name in ('process.oscillation', 'process.plane'):
+            value = self.get_parameter(name).value
+            reason = check_process_value(name.split('.', 1)[1], value)
+            if reason:
+                raise StartupError(f'parameter {name} = {value!r} refused: {reason}')
+
+    @staticmethod
+    def _process_refusal(params) -> str:
+        """Why a set_parameters request is refused for its ``process.*`` values ('' = not)."""
+        for prm in params:
+            if prm.name.startswith('process.'):
+                value = float(prm.value) if prm.type_ == prm.Type.INTEGER else prm.value
+                reason = check_process_value(prm.name.split('.', 1)[1], value)
+                if reason:
+                    return reason
+        return ''
 
     # ------------------------------------------------------------------ commands in
     def _command_id(self, stamp) -> str:

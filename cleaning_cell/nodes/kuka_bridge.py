@@ -43,9 +43,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -62,18 +60,14 @@ from cleaning_cell.bridge.contact import (
 )
 from cleaning_cell.config import load_config
 from cleaning_cell.core.oscillation import (
-    PATTERNS,
-    PLANES,
     PROCESS_LIMITS,
     ProcessParameters,
-    process_from_config,
 )
 from cleaning_cell.core.robots import RobotModel, load_robot
 from cleaning_cell.core.transforms import invert, make_transform
 from cleaning_cell.nodes.driver_commands import Command, DriverCommands
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import COMMAND, SENSOR
-from cleaning_cell.sim.abrasion import check_process_value
 from cleaning_cell.sim.motion import (
     MotionResult,
     MotionSettings,
@@ -206,25 +200,6 @@ class KukaBridge(DriverCommands, Node):
                 for a, lk in self.links.items()) + f', {self.rate:g} Hz')
 
     # ------------------------------------------------------------------ parameters
-    def _declare(self, name: str, default, descriptor: ParameterDescriptor):
-        """declare_parameter, a refused start-up value raised as StartupError naming it."""
-        override = self._parameter_overrides.get(name)
-        value = override.value if override is not None else default
-        if (descriptor.type == ParameterType.PARAMETER_DOUBLE and override is not None
-                and override.type_ == Parameter.Type.INTEGER):
-            value = float(value)
-            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
-        for r in descriptor.floating_point_range:
-            if (isinstance(value, (int, float)) and not isinstance(value, bool)
-                    and not r.from_value <= value <= r.to_value):
-                raise StartupError(f'parameter {name} = {value!r} outside '
-                                   f'[{r.from_value:g}, {r.to_value:g}]')
-        try:
-            return self.declare_parameter(name, default, descriptor)
-        except ParameterException as exc:
-            reason = str(exc).removesuffix(f': {name}')
-            raise StartupError(f'parameter {name} = {value!r} refused: {reason}') from None
-
     def _double(self, name: str, default: float, lo: float, hi: float, text: str,
                 read_only: bool = False) -> None:
         self._declare(name, float(default), ParameterDescriptor(
@@ -282,27 +257,12 @@ class KukaBridge(DriverCommands, Node):
         self._declare('lifecycle.manage', True, d(
             description='kuka_drivers: configure and activate each robot_manager' + fixed,
             read_only=True))
-        defaults = process_from_config(load_config('process.yaml'))
-        for name, (lo, hi, unit, text) in PROCESS_LIMITS.items():
-            self._double(f'process.{name}', float(getattr(defaults, name)), lo, hi,
-                         f'{text} [{unit}]')
-        self._declare('process.oscillation', defaults.oscillation,
-                      d(description=f'force oscillation pattern: {list(PATTERNS)}'))
-        self._declare('process.plane', defaults.plane,
-                      d(description=f'oscillation plane of the tool frame: {list(PLANES)}'))
-        for name in ('process.oscillation', 'process.plane'):
-            value = self.get_parameter(name).value
-            reason = check_process_value(name.split('.', 1)[1], value)
-            if reason:
-                raise StartupError(f'parameter {name} = {value!r} refused: {reason}')
+        self._declare_process_parameters()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for prm in params:
-            if prm.name.startswith('process.'):
-                value = float(prm.value) if prm.type_ == prm.Type.INTEGER else prm.value
-                reason = check_process_value(prm.name.split('.', 1)[1], value)
-                if reason:
-                    return SetParametersResult(successful=False, reason=reason)
+        reason = self._process_refusal(params)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
         for prm in params:
             if prm.name == 'part_force_limit':
                 from dataclasses import replace  # noqa: PLC0415

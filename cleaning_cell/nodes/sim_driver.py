@@ -17,25 +17,19 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import process_from_config
 from cleaning_cell.nodes.driver_commands import Command, DriverCommands
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
 from cleaning_cell.sim.abrasion import (
-    PATTERNS,
-    PLANES,
     PROCESS_LIMITS,
     ProcessParams,
-    check_process_value,
 )
 from cleaning_cell.sim.cell import SimCell, StateFileError
 from cleaning_cell.sim.motion import MotionResult
@@ -120,25 +114,6 @@ class SimDriver(DriverCommands, Node):
             f'{int((self.sim.stain.thickness > 0).sum())} stained')
 
     # ------------------------------------------------------------------ parameters
-    def _declare(self, name: str, default, descriptor: ParameterDescriptor):
-        """declare_parameter, a refused start-up value raised as StartupError naming it."""
-        override = self._parameter_overrides.get(name)
-        value = override.value if override is not None else default
-        if (descriptor.type == ParameterType.PARAMETER_DOUBLE and override is not None
-                and override.type_ == Parameter.Type.INTEGER):    # state_rate:=10 means 10.0
-            value = float(value)
-            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
-        for r in descriptor.floating_point_range:
-            if (isinstance(value, (int, float)) and not isinstance(value, bool)
-                    and not r.from_value <= value <= r.to_value):
-                raise StartupError(f'parameter {name} = {value!r} outside '
-                                   f'[{r.from_value:g}, {r.to_value:g}]')
-        try:
-            return self.declare_parameter(name, default, descriptor)
-        except ParameterException as exc:
-            reason = str(exc).removesuffix(f': {name}')
-            raise StartupError(f'parameter {name} = {value!r} refused: {reason}') from None
-
     def _declare_parameters(self, cell_cfg, sim_cfg) -> None:
         d = ParameterDescriptor
         fixed = ' (read-only: set at start)'
@@ -168,32 +143,12 @@ class SimDriver(DriverCommands, Node):
         for arm in ARMS:
             self._declare(f'{arm}.joint_prefix', cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
                           d(description=f'{arm} joint names are <prefix>1..7', read_only=True))
-        defaults = process_from_config(load_config('process.yaml'))   # the cell's defaults
-        for name, (lo, hi, unit, text) in PROCESS_LIMITS.items():
-            self._declare(
-                f'process.{name}', float(getattr(defaults, name)),
-                d(description=f'{text} [{unit}]', type=ParameterType.PARAMETER_DOUBLE,
-                  floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]))
-        self._declare('process.oscillation', defaults.oscillation,
-                      d(description=f'force oscillation pattern: {list(PATTERNS)}'))
-        self._declare('process.plane', defaults.plane,
-                      d(description=f'oscillation plane of the tool frame: {list(PLANES)}'))
-        # what the descriptors cannot say (a choice of strings), checked as at run time
-        for name in ('process.oscillation', 'process.plane'):
-            value = self.get_parameter(name).value
-            reason = check_process_value(name.split('.', 1)[1], value)
-            if reason:
-                raise StartupError(f'parameter {name} = {value!r} refused: {reason}')
+        self._declare_process_parameters()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for prm in params:
-            if prm.name.startswith('process.'):
-                value = prm.value
-                if prm.type_ == prm.Type.INTEGER:
-                    value = float(value)
-                reason = check_process_value(prm.name.split('.', 1)[1], value)
-                if reason:
-                    return SetParametersResult(successful=False, reason=reason)
+        reason = self._process_refusal(params)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
         for prm in params:
             if prm.name == 'realtime':
                 self.sim.settings = _replace(self.sim.settings, realtime=bool(prm.value))
