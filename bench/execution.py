@@ -219,6 +219,9 @@ def metrics(res: dict) -> dict:
         'rate': removed / robot if robot > 0 else 0.0,
         'report_rate': summary.get('cleaning_rate_cm2_s', float('nan')),
         'wall_s': float(summary.get('wall_time_s', res.get('wall_s', 0.0))),
+        # the sequencer's own clock, start of the job to its end, the same code in both
+        # modes (the graph's nodes are up before it starts; job_client's wall includes that)
+        'job_s': float(state.get('elapsed_s', float('nan'))),
     }
 
 
@@ -371,15 +374,16 @@ def pass_table(rows: list[dict]) -> str:
 
 def graph_table(graph: dict, inproc: dict) -> tuple[str, list[str]]:
     header = ['job', 'passes', 'stained area removed (first -> end cm^2)', 'robot s',
-              'wall s (job)', 'wall s (end to end)', 'ended']
+              'job s (sequencer clock)', 'wall s (job_client / run)', 'wall s (end to end)',
+              'ended']
     rows, notes = [], []
     for name, r in (('graph (scripts/run_job.sh)', graph), ('in-process', inproc)):
         if 'failed' in r:
-            rows.append([name, 'failed', r['failed'][:200], '', '', '', ''])
+            rows.append([name, 'failed', r['failed'][:200], '', '', '', '', ''])
             continue
         rows.append([name, r['passes'], f"{r['removed_frac'] * 100:.2f} % "
                      f"({r['first_cm2']:.1f} -> {r['last_cm2']:.1f})", f"{r['robot_s']:.0f}",
-                     f"{r['wall_s']:.0f}", f"{r['process_wall_s']:.0f}",
+                     f"{r['job_s']:.1f}", f"{r['wall_s']:.1f}", f"{r['process_wall_s']:.1f}",
                      'clean' if r['clean'] else r['end_reason'][:70]])
     for name, r in (('graph', graph), ('in-process', inproc)):
         for why in r.get('failures', []):
@@ -388,14 +392,17 @@ def graph_table(graph: dict, inproc: dict) -> tuple[str, list[str]]:
     if 'failed' not in graph and 'failed' not in inproc:
         g, i = graph['removed_frac'], inproc['removed_frac']
         rel = (g / i - 1.0) if i > 0 else float('nan')
-        ratio = graph['wall_s'] / inproc['wall_s']
+        ratio = graph['job_s'] / inproc['job_s']
+        ratio_wall = graph['wall_s'] / inproc['wall_s']
         ratio_e2e = graph['process_wall_s'] / inproc['process_wall_s']
         notes.append(f'Removal: graph {g:.2%} vs in-process {i:.2%}: '
                      f'{(g - i) * 100:+.2f} percentage points, {rel:+.2%} relative (target '
                      f'within +-1 %: {"met" if abs(rel) <= 0.01 else "not met"}).')
-        notes.append(f'Wall time: graph / in-process = {ratio:.2f}x (job), {ratio_e2e:.2f}x '
-                     f'(end to end, node start-up and shutdown included) (target <= 1.5x: '
-                     f'{"met" if ratio <= 1.5 else "not met"})'
+        notes.append(f'Wall time: graph / in-process = {ratio:.2f}x (the job on the '
+                     f'sequencer\'s clock, the target\'s measure: <= 1.5x '
+                     f'{"met" if ratio <= 1.5 else "not met"}), {ratio_wall:.2f}x (job_client '
+                     f'from its start, waiting for the nodes, vs run()), {ratio_e2e:.2f}x '
+                     f'(end to end, node start-up and shutdown included)'
                      + ('.' if (graph['passes'], graph['observations'])
                         == (inproc['passes'], inproc['observations']) else
                         f'; not the same work: the graph ran {graph["passes"]} passes and '
@@ -552,10 +559,13 @@ def main(argv: list[str] | None = None) -> int:
     if graph is not None:
         body += (f'\n### Graph vs in-process ({GRAPH_PART}, {rounds} rounds)\n\n'
                  f'{args.repeats} pair(s), ' + ('medians; ' if args.repeats > 1 else '')
-                 + '`bash scripts/run_job.sh` (five node processes over DDS plus job_client; '
-                 'wall (job) = job_client\'s clock, from its start, waiting for the nodes '
-                 'included) and the in-process job (as above), back to back. '
-                 'End to end: the whole command.\n\n'
+                 + '`bash scripts/run_job.sh` (five node processes over DDS, the recorder '
+                 'and job_client) and the in-process job (as above), back to back. Job s: '
+                 'the sequencer\'s own clock from the start of the job to its end, the same '
+                 'code measuring the same span in both modes (the graph\'s nodes are up '
+                 'before it starts, as a cell\'s are before a job). Wall s: job_client from '
+                 'its start (waiting for the nodes included) / `job.run()` (the part built '
+                 'included). End to end: the whole command.\n\n'
                  f'{gtab}\n\n' + '\n'.join(f'- {n}' for n in gnotes) + '\n')
     write_section('execution', body)
     print(f'wrote section "execution" of BENCHMARKS.md ({machine()})')
