@@ -35,21 +35,17 @@ sys.path.insert(0, str(ROOT))
 
 from bench.report import machine, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.oscillation import ProcessParameters, process_from_config  # noqa: E402
-from cleaning_cell.core.params.campaign import (  # noqa: E402
-    Campaign,
-    ExperimentResult,
-    learning_from_config,
-)
-from cleaning_cell.core.params.experiment import region_mask  # noqa: E402
+from cleaning_cell.core.params.campaign import Campaign, learning_from_config  # noqa: E402
+from cleaning_cell.core.params.experiment import ExperimentResult, region_mask  # noqa: E402
+from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config  # noqa: E402
 
 
 class TrueModel:
     """Evaluation only: the sim's abrasion model on the coupon (module docstring)."""
 
     def __init__(self, lc):
+        from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
         from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel  # noqa: PLC0415
-        from cleaning_cell.tools.prepare_part import build_part  # noqa: PLC0415
 
         sim = load_config('sim.yaml')
         cell = load_config('cell.yaml')

@@ -29,9 +29,13 @@ from render_scene import arm_clutter, random_part_pose, render_scene  # noqa: E4
 
 from bench.report import markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.camera_model import camera_from_config  # noqa: E402
-from cleaning_cell.core.cleaning_performance import cleaning_performance  # noqa: E402
-from cleaning_cell.core.localisation import (  # noqa: E402
+from cleaning_cell.core.geometry.stain import generate_stain  # noqa: E402
+from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
+from cleaning_cell.core.geometry.transforms import apply, invert, make_transform  # noqa: E402
+from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
+from cleaning_cell.core.perception.camera_model import camera_from_config  # noqa: E402
+from cleaning_cell.core.perception.cleaning_performance import cleaning_performance  # noqa: E402
+from cleaning_cell.core.perception.localisation import (  # noqa: E402
     LocalisationError,
     LocalisationParams,
     arm_capsules,
@@ -39,12 +43,8 @@ from cleaning_cell.core.localisation import (  # noqa: E402
     part_model,
     pose_error,
 )
-from cleaning_cell.core.robots import load_robot  # noqa: E402
-from cleaning_cell.core.stain import generate_stain  # noqa: E402
-from cleaning_cell.core.stain_segmentation import SegmentationParams, segment_stain  # noqa: E402
-from cleaning_cell.core.surfaces import make_surface  # noqa: E402
-from cleaning_cell.core.transforms import apply, invert, make_transform  # noqa: E402
-from cleaning_cell.core.triangle_passes import (  # noqa: E402
+from cleaning_cell.core.perception.stain_segmentation import SegmentationParams, segment_stain  # noqa: E402
+from cleaning_cell.core.perception.triangle_passes import (  # noqa: E402
     VisibilityParams,
     stain_from_frame,
     view_part,

@@ -43,15 +43,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.reachability import (  # noqa: E402
+from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
+from cleaning_cell.core.geometry.transforms import apply, make_transform, rotate  # noqa: E402
+from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
     cone_basis,
     joint_margin_from_config,
     reachability_from_config,
     reachable_patches,
 )
-from cleaning_cell.core.robots import RobotModel, load_robot  # noqa: E402
-from cleaning_cell.core.surfaces import make_surface  # noqa: E402
-from cleaning_cell.core.transforms import apply, make_transform, rotate  # noqa: E402
+from cleaning_cell.core.kinematics.robots import RobotModel, load_robot  # noqa: E402
 
 SEED = 20240601
 

@@ -27,27 +27,27 @@ if str(ROOT) not in sys.path:
 
 from bench.report import BENCHMARKS, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.cost_model import (  # noqa: E402
+from cleaning_cell.core.geometry.stain import stain_for  # noqa: E402
+from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
+from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
+from cleaning_cell.core.kinematics.registry import make_reachability  # noqa: E402
+from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
+from cleaning_cell.core.setups.cost_model import (  # noqa: E402
     CostModel,
     build_cover_problem,
     cost_model_from_config,
 )
-from cleaning_cell.core.reachability import make_reachability  # noqa: E402
-from cleaning_cell.core.robots import load_robot  # noqa: E402
-from cleaning_cell.core.setup_milp import solve_milp  # noqa: E402
-from cleaning_cell.core.setup_planning import make_patch_reach, make_reach_fn  # noqa: E402
-from cleaning_cell.core.setup_sampling import (  # noqa: E402
+from cleaning_cell.core.setups.setup_milp import solve_milp  # noqa: E402
+from cleaning_cell.core.setups.setup_planning import make_patch_reach, make_reach_fn  # noqa: E402
+from cleaning_cell.core.setups.setup_sampling import (  # noqa: E402
     Candidates,
     CountingReach,
     fine_uniform,
     hierarchical,
     random_sampling,
 )
-from cleaning_cell.core.setup_search import branch_and_bound  # noqa: E402
-from cleaning_cell.core.setup_space import SetupSpace, default_space  # noqa: E402
-from cleaning_cell.core.stain import stain_for  # noqa: E402
-from cleaning_cell.core.surfaces import make_surface  # noqa: E402
-from cleaning_cell.core.transforms import make_transform  # noqa: E402
+from cleaning_cell.core.setups.setup_search import branch_and_bound  # noqa: E402
+from cleaning_cell.core.setups.setup_space import SetupSpace, default_space  # noqa: E402
 
 CACHE = ROOT / 'cache' / 'setup_planning'
 SURFACES = ('sine', 'schwefel', 'concave_bowl', 'hyperboloid')
@@ -327,7 +327,7 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
            f'({elapsed / 60:.1f} min). Paper: Puma 560, its placement and stains unknown. '
            'Here: the four surfaces of config/parts.yaml with their seeded 3-blob stains '
            '(4200-4800 stained faces, 1-3 passes), tool axis within 10 deg of the inward '
-           'normal, the fast reachability of core/reachability.py, cost model of '
+           'normal, the fast reachability of core/kinematics/reachability.py, cost model of '
            'config/planner.yaml (t_s 30 s, t_r 10 s per pass). Placement: the sampled '
            '[0, 1 m] x [0, 1 m] region lies in front of the robot: part centres 0..1 m ahead '
            'of the base and -0.5..0.5 m to the side, part resting at '
@@ -355,7 +355,7 @@ def report(results: dict, quick: bool, trials: int, elapsed: float) -> str:
         ['robot', 'surface', 'setups (paper)', 'non-dominated (paper)', 'n_rfc (paper)',
          'reach s', 'T* s', 'MILP proved', 'MILP s', 'B&B T s', 'B&B proved', 'B&B s',
          'B&B nodes'], rows))
-    out += ['', 'MILP and B&B both use lazy rows (core/setup_search.row_generation); T* is '
+    out += ['', 'MILP and B&B both use lazy rows (core/setups/setup_search.row_generation); T* is '
             'the plan time incl. the constant contact time. The paper counts 16317 = '
             '21 x 21 x 37 setups (alpha = 0 and 360 deg both); here alpha is periodic: '
             '21 x 21 x 36.', '']

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.report import machine, markdown_table, median_time, write_section
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import solve_tcp_ik

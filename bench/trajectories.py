@@ -29,16 +29,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.pass_planner import PassPlan, PassPlanner  # noqa: E402
-from cleaning_cell.core.pass_sets import pass_patch_sets  # noqa: E402
-from cleaning_cell.core.reachability import (  # noqa: E402
+from cleaning_cell.core.geometry.stain import stain_for  # noqa: E402
+from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
+from cleaning_cell.core.geometry.transforms import invert, make_transform  # noqa: E402
+from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
     reachability_from_config,
     reachable_patches,
 )
-from cleaning_cell.core.robots import load_robot  # noqa: E402
-from cleaning_cell.core.stain import stain_for  # noqa: E402
-from cleaning_cell.core.surfaces import make_surface  # noqa: E402
-from cleaning_cell.core.transforms import invert, make_transform  # noqa: E402
+from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
+from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner  # noqa: E402
+from cleaning_cell.core.paths.pass_sets import pass_patch_sets  # noqa: E402
 
 #: Part poses (world) of the synthetic surfaces' single setup; see test/test_coverage.py.
 SYNTHETIC = {
@@ -51,8 +51,8 @@ SYNTHETIC = {
 
 def bowl_case():
     """(mesh, [(setup index, T_world_part, patch ids, passes)]) of the demo bowl's plan."""
-    from cleaning_cell.core.setup_planning import SetupPlanner, part_from_stain  # noqa: PLC0415
-    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.setups.setup_planning import SetupPlanner, part_from_stain  # noqa: PLC0415
 
     cell = load_config('cell.yaml')
     cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')

@@ -33,7 +33,7 @@ from shape_msgs.msg import Mesh, MeshTriangle
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from cleaning_cell.core.transforms import from_quat, to_quat
+from cleaning_cell.core.geometry.transforms import from_quat, to_quat
 
 # --------------------------------------------------------------------------- time and headers
 

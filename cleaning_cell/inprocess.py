@@ -11,10 +11,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cleaning_cell.config import Config, load_config
+from cleaning_cell.core.geometry.transforms import invert
 from cleaning_cell.core.job.executor import PassExecutor
 from cleaning_cell.core.job.ports import CommandResult
 from cleaning_cell.core.job.sequencer import JobError, PlanSummary, Seen
-from cleaning_cell.core.transforms import invert
 
 
 class SimArms:
@@ -109,16 +109,16 @@ class InProcessCell:
     """
 
     def __init__(self, mesh, sim, cell: Config | None = None):
-        from cleaning_cell.core.observation import StainObserver  # noqa: PLC0415
-        from cleaning_cell.core.oscillation import process_from_config  # noqa: PLC0415
-        from cleaning_cell.core.pass_planner import (  # noqa: PLC0415
+        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.paths.oscillation import process_from_config  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_planner import (  # noqa: PLC0415
             PassPlanner,
             arm_velocity_limits,
             grasp_from_config,
             settings_from_config,
         )
-        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
-        from cleaning_cell.core.setup_planning import SetupPlanner  # noqa: PLC0415
+        from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
+        from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
 
         self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
         self.mesh, self.sim = mesh, sim
@@ -135,7 +135,7 @@ class InProcessCell:
                                           self.holder, self.grasp)
         holder_speed = arm_velocity_limits(self.cell_cfg, 'holder') * settings.velocity_scale
         self.motions = make_free_motions(self.cell_cfg, mesh, self.grasp)
-        from cleaning_cell.core.setup_planning import make_contact_check  # noqa: PLC0415
+        from cleaning_cell.core.setups.setup_planning import make_contact_check  # noqa: PLC0415
         self.planner.contact_check = make_contact_check(self.holder, self.grasp,
                                                         self.motions.collision, CONTACT_MARGIN)
         self.arms = SimArms(sim)
@@ -151,7 +151,7 @@ class InProcessCell:
         return [c.as_dict() for c in self.executor.park(holder_view=self.views[view])]
 
     def observe(self) -> Seen:
-        from cleaning_cell.core.setup_planning import part_from_stain  # noqa: PLC0415
+        from cleaning_cell.core.setups.setup_planning import part_from_stain  # noqa: PLC0415
 
         frame = self.sim.capture()
         self.images.append((f'observation {len(self.images)}', frame.rgb))
@@ -198,7 +198,7 @@ class InProcessCell:
         return self.holder.fk_world(self.sim.joint_positions('holder')) @ self.grasp
 
     def run_pass(self, setup_index: int, pass_number: int, request_id: str = '') -> dict:
-        from cleaning_cell.core.pass_sets import patches_for_pass  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_sets import patches_for_pass  # noqa: PLC0415
 
         plan, part = self.plan_result, self.planner.part
         mine = plan.assignment == setup_index
@@ -219,7 +219,7 @@ class InProcessCell:
         """Ground truth (evaluation only, for the report): triangles still needing a pass
         (>= half a paint layer), their area, the area with traces, the paint volume left, and
         the error of the last ICP pose."""
-        from cleaning_cell.core.transforms import rotation_angle  # noqa: PLC0415
+        from cleaning_cell.core.geometry.transforms import rotation_angle  # noqa: PLC0415
 
         thick = self.sim.thickness()
         layer = self.sim.layer_thickness

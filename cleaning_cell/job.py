@@ -32,7 +32,7 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
     from cleaning_cell.inprocess import InProcessCell, part_views  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
     from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
-    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
 
     out.mkdir(parents=True, exist_ok=True)
     cell_cfg = load_config('cell.yaml')

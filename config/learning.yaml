@@ -1,6 +1,6 @@
 # Operation-parameter learning (§VIII): what cleaning_cell.tools.learn_parameters learns and how.
 # The values not learned come from process.yaml (or the tool's --process-file). Units: m/s, N,
-# N/m, Hz. Every bound is checked against the controller limits (core/oscillation.py LIMITS, what
+# N/m, Hz. Every bound is checked against the controller limits (core/paths/oscillation.py LIMITS, what
 # the driver validates process.* with) and normal_force against force_limit: a bound the driver
 # would refuse is an error naming it, so no experiment is ever refused for its parameters.
 learning:

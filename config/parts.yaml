@@ -1,9 +1,9 @@
 # Parts: the synthetic test surfaces of the paper (§IX-A), the demo bowl (§IX-B) and more
 # cell-sized parts.
 # Units: metres, m^2, degrees where a name ends in _deg. Each part is built by
-# cleaning_cell.core.surfaces.make_surface(generator, **params), subdivided until every face is at
+# cleaning_cell.core.geometry.surfaces.make_surface(generator, **params), subdivided until every face is at
 # most max_face_area (the tool tip area bound a_m of §III), and stained by
-# cleaning_cell.core.stain.generate_stain(mesh, n_faces, seed, n_blobs, max_passes).
+# cleaning_cell.core.geometry.stain.generate_stain(mesh, n_faces, seed, n_blobs, max_passes).
 # `python -m cleaning_cell.tools.prepare_part --part NAME` writes the prepared mesh + stain.
 # A part from a mesh file instead of a generator (STL/OBJ/PLY; a relative path is taken from
 # this file's folder), checked as `prepare_part --mesh` checks a file (NaN, size in metres,
@@ -64,7 +64,7 @@ parts:
 
   demo_bowl_splatter:                # the shell with a 300-spot splatter: 3 setups (slow to run)
     # A closed shell: the inside is exactly demo_bowl_single's mesh (faces 0..15727, same
-    # indices), then the outside and the rim band (cleaning_cell.core.surfaces.demo_bowl_shell).
+    # indices), then the outside and the rim band (cleaning_cell.core.geometry.surfaces.demo_bowl_shell).
     # Why a shell: on the one-sheet bowl every inner triangle is reached from a single setup
     # (hundreds of setups of the planner.yaml space reach all of them), so no stain on it needs
     # more than one. The stain is a splatter of 300 spots (about 3 triangles each, 1..3

@@ -7,7 +7,7 @@
 setup_planner:
   ros__parameters:
     # Setups are part poses T_world_part = T_world_region Trans(x, y, z) Rz(alpha) Ry(beta)
-    # Rx(gamma) T_rest (cleaning_cell/core/setup_space.py). Default: the paper's x, y in
+    # Rx(gamma) T_rest (cleaning_cell/core/setups/setup_space.py). Default: the paper's x, y in
     # [0, 1 m], alpha in [0, 2 pi), the region centred on the table between the two arms, the
     # part frame 0.30 m above the table, upright. Axes may be added (z, beta, gamma).
     space:

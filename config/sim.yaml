@@ -46,7 +46,7 @@ contact:
   approach_speed: 0.05             # m/s for the straight approach/retract
   free_speed_scale: 0.5            # joint moves the driver plans itself run at this x limits
   start_tolerance: 0.002           # m; closer than this to the first pose: no approach move
-  ik: path                         # path: the cell's path IK (core/joint_path.py, trajectory.yaml
+  ik: path                         # path: the cell's path IK (core/paths/joint_path.py, trajectory.yaml
                                    #   ik + cell.yaml margin) resolves the redundancy as planned;
                                    #   pose: damped least squares pose by pose, roll free
 

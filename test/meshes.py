@@ -2,7 +2,7 @@
 test/ on sys.path)."""
 import numpy as np
 
-from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import PartMesh
 
 
 def flat_grid(nx: int = 30, ny: int = 20, cell: float = 0.01) -> PartMesh:

@@ -12,7 +12,9 @@ import numpy as np
 import pybullet as p
 from scipy.spatial import Delaunay
 
-from cleaning_cell.core.camera_model import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import invert, make_transform, to_quat
+from cleaning_cell.core.perception.camera_model import (
     CameraModel,
     backproject,
     camera_from_config,
@@ -20,8 +22,6 @@ from cleaning_cell.core.camera_model import (
     opengl_projection_matrix,
     opengl_view_matrix,
 )
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.transforms import invert, make_transform, to_quat
 
 # Stain colour per number of passes (0 = clean), RGB in [0, 1]: darker with more paint layers.
 STAIN_COLOURS = np.array([[0.86, 0.82, 0.74], [0.62, 0.50, 0.38],

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cleaning_cell.core.mesh import PartMesh, save_mesh
+from cleaning_cell.core.geometry.mesh import PartMesh, save_mesh
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.graph, pytest.mark.slow]

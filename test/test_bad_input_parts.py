@@ -12,7 +12,8 @@ import open3d as o3d
 import pytest
 from numpy.testing import assert_array_equal
 
-from cleaning_cell.core.mesh import (
+from cleaning_cell.core.geometry import parts
+from cleaning_cell.core.geometry.mesh import (
     MeshError,
     PartMesh,
     estimate_subdivided_faces,
@@ -21,14 +22,14 @@ from cleaning_cell.core.mesh import (
     save_mesh,
     subdivide_to_area,
 )
-from cleaning_cell.tools import prepare_part as pp
-from cleaning_cell.tools.prepare_part import (
+from cleaning_cell.core.geometry.parts import (
     build_part,
     load_prepared,
-    main,
     node_part_mesh,
     prepare_part,
 )
+from cleaning_cell.tools import prepare_part as pp
+from cleaning_cell.tools.prepare_part import main
 
 
 def dome(a: float = 0.15, b: float = 0.12, h: float = 0.07, rings: int = 14,
@@ -79,8 +80,8 @@ def one_line_error(args: list[str], capfd) -> str:
 
 
 def test_the_dome_and_sphere_helpers_are_valid_parts():
-    assert pp.check_part_mesh(dome(), 'dome')[1] == []
-    assert pp.check_part_mesh(sphere(), 'ball')[1] == []
+    assert parts.check_part_mesh(dome(), 'dome')[1] == []
+    assert parts.check_part_mesh(sphere(), 'ball')[1] == []
     assert inward_components(sphere()) == []
 
 
@@ -224,7 +225,7 @@ def test_the_estimate_is_close_and_long_runs_show_progress(tmp_path, monkeypatch
     rounds = []
     subdivide_to_area(m, 1e-5, progress=lambda k, n: rounds.append((k, n)))
     assert [k for k, _ in rounds] == list(range(1, len(rounds) + 1)) and len(rounds) >= 3
-    monkeypatch.setattr(pp, 'PROGRESS_FACES', 100)
+    monkeypatch.setattr(parts, 'PROGRESS_FACES', 100)
     save_mesh(m, tmp_path / 'd.ply')
     lines = []
     prepare_part(mesh_path=tmp_path / 'd.ply', out=tmp_path / 'o', max_face_area=1e-4,

@@ -16,8 +16,8 @@ from test_setup_planner_node import Probe, stain_msg
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.setup_planning import Part, SetupPlanner, part_from_stain
-from cleaning_cell.tools.prepare_part import build_part
+from cleaning_cell.core.geometry.parts import build_part
+from cleaning_cell.core.setups.setup_planning import Part, SetupPlanner, part_from_stain
 
 AWAY = [5.0, 5.0, 0.0]      # m: a setup region neither arm reaches
 

@@ -5,16 +5,16 @@ import numpy as np
 import pytest
 from render_scene import blob_stain, facing_pose, make_bowl, render_scene
 
-from cleaning_cell.core.camera_model import camera_from_config
-from cleaning_cell.core.cleaning_performance import (
+from cleaning_cell.core.geometry.transforms import invert
+from cleaning_cell.core.perception.camera_model import camera_from_config
+from cleaning_cell.core.perception.cleaning_performance import (
     cleaning_performance,
     stain_image_from_triangles,
     stained_area,
 )
-from cleaning_cell.core.localisation import part_model
-from cleaning_cell.core.stain_segmentation import segment_stain
-from cleaning_cell.core.transforms import invert
-from cleaning_cell.core.triangle_passes import stain_from_frame, view_part
+from cleaning_cell.core.perception.localisation import part_model
+from cleaning_cell.core.perception.stain_segmentation import segment_stain
+from cleaning_cell.core.perception.triangle_passes import stain_from_frame, view_part
 
 
 def test_cp_counts_stain_pixels_in_the_region_bounding_box():

@@ -6,10 +6,10 @@ import pytest
 from meshes import flat_grid
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.motion.collision import ALLOWED_PAIRS, CONTACT_PAIRS, CellCollision
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.transforms import make_transform
 
 CELL = load_config('cell.yaml')
 Q_HOLDER = np.array(CELL.get('robots.holder.home'))
@@ -58,7 +58,7 @@ def test_links_two_apart_never_touch():
     import coal
     import pinocchio as pin
 
-    from cleaning_cell.core.robots import iiwa_urdf_path
+    from cleaning_cell.core.kinematics.robots import iiwa_urdf_path
 
     urdf = iiwa_urdf_path()
     model = pin.buildModelFromUrdf(urdf)
@@ -183,7 +183,7 @@ def test_agrees_with_sim(part):
     if part == 'dish':
         m, n = dish(), 300
     else:
-        from cleaning_cell.tools.prepare_part import build_part
+        from cleaning_cell.core.geometry.parts import build_part
 
         m, n = build_part('demo_bowl').mesh, 300
     c = CellCollision.from_config(CELL, m.vertices, m.faces)
@@ -237,8 +237,8 @@ def test_setup_planners_contact_check_uses_the_holders_target_and_the_model(cc, 
     """make_contact_check: per cleaner q, clear with the tool face on the part allowed, for the
     holder where it presents the part at T_world_part; the exact check's wrapper keeps a
     reached point only when its IK solution passes."""
-    from cleaning_cell.core.joint_path import holder_joint_target
-    from cleaning_cell.core.setup_planning import CollisionCheckedReach, make_contact_check
+    from cleaning_cell.core.paths.joint_path import holder_joint_target
+    from cleaning_cell.core.setups.setup_planning import CollisionCheckedReach, make_contact_check
 
     holder = load_robot('holder', CELL)
     T_part = cc.tcp_world('holder', Q_HOLDER) @ cc.T_flange_part   # where home presents it

@@ -5,7 +5,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from sensor_msgs.msg import PointCloud2, PointField
 
 from cleaning_cell import conversions as cv
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.transforms import make_transform
 
 RNG = np.random.default_rng(0)
 

@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.cost_model import (
+from cleaning_cell.core.setups.cost_model import (
     CostModel,
     build_cover_problem,
     cost_model_from_config,

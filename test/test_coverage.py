@@ -6,15 +6,16 @@ import pytest
 from meshes import flat_grid
 from numpy.testing import assert_array_equal
 
-from cleaning_cell.core.coverage import coverage_report, densify, footprint_visits
-from cleaning_cell.core.pass_planner import PassPlanner, settings_from_config
-from cleaning_cell.core.pass_sets import pass_patch_sets
-from cleaning_cell.core.reachability import make_reachability, reachable_patches
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.stain import stain_for
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.tool_path import tool_frames
-from cleaning_cell.core.transforms import invert, make_transform
+from cleaning_cell.core.geometry.stain import stain_for
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import invert, make_transform
+from cleaning_cell.core.kinematics.reachability import reachable_patches
+from cleaning_cell.core.kinematics.registry import make_reachability
+from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.core.paths.coverage import coverage_report, densify, footprint_visits
+from cleaning_cell.core.paths.pass_planner import PassPlanner, settings_from_config
+from cleaning_cell.core.paths.pass_sets import pass_patch_sets
+from cleaning_cell.core.paths.tool_path import tool_frames
 
 R = 0.02
 

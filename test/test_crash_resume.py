@@ -34,8 +34,8 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from cleaning_cell import conversions as cv  # noqa: E402
+from cleaning_cell.core.geometry.parts import build_part  # noqa: E402
 from cleaning_cell.qos import COMMAND, LATCHED  # noqa: E402
-from cleaning_cell.tools.prepare_part import build_part  # noqa: E402
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 PART = 'demo_bowl_single'
@@ -391,9 +391,9 @@ def small_pass_plan():
     """One setup: stained triangles within 25 mm of a blob core the cleaner reaches."""
     from test_trajectory_node import SETUP  # noqa: PLC0415
 
-    from cleaning_cell.core.pass_planner import PassPlanner  # noqa: PLC0415
-    from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
-    from cleaning_cell.core.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.core.geometry.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
+    from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: PLC0415
     part = build_part(PART)
     mesh, stain = part.mesh, part.stain
     c = mesh.face_centroids
@@ -460,7 +460,7 @@ def test_perception_refuses_another_parts_state_file(tmp_path):
     from meshes import flat_grid  # noqa: PLC0415
 
     from cleaning_cell.config import load_config  # noqa: PLC0415
-    from cleaning_cell.core.observation import StainObserver  # noqa: PLC0415
+    from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
     path = tmp_path / 'perception_state.npz'
     StainObserver.from_config(flat_grid(), load_config('perception.yaml'),
                               load_config('cell.yaml')).save_state(str(path), 'grid')

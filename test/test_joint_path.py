@@ -5,7 +5,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from cleaning_cell.core.joint_path import (
+from cleaning_cell.core.geometry.stain import stain_for
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import invert, make_transform
+from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.core.paths.joint_path import (
     PathIk,
     TrackSettings,
     adapt_axes,
@@ -15,13 +19,13 @@ from cleaning_cell.core.joint_path import (
     retime_start,
     time_path,
 )
-from cleaning_cell.core.pass_planner import PassPlanner, grasp_from_config, settings_from_config
-from cleaning_cell.core.pass_sets import pass_patch_sets
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.stain import stain_for
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.tool_path import SurfaceProjector
-from cleaning_cell.core.transforms import invert, make_transform
+from cleaning_cell.core.paths.pass_planner import (
+    PassPlanner,
+    grasp_from_config,
+    settings_from_config,
+)
+from cleaning_cell.core.paths.pass_sets import pass_patch_sets
+from cleaning_cell.core.paths.tool_path import SurfaceProjector
 
 
 @pytest.fixture(scope='module')

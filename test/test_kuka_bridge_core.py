@@ -18,8 +18,8 @@ from cleaning_cell.bridge.contact import (
     wrench_from_external_torques,
 )
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import ProcessParameters
-from cleaning_cell.core.robots import load_robot
+from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 
 
 def test_pressing_force_adds_the_dead_band_back():

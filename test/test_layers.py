@@ -1,5 +1,6 @@
-"""Static checks of the package layout: the layers' import rules, package.xml, the README's
-interface documentation."""
+"""Static checks of the package layout: the layers' import rules (core/ and sim/ never import ROS;
+core/ is subpackages by the method's parts, each importing only lower floors), package.xml,
+the README's interface documentation. The import graph's cycles: test_import_cycles.py."""
 import ast
 import re
 from pathlib import Path
@@ -35,10 +36,46 @@ def test_core_never_imports_nodes_or_sim():
     for p in (ROOT / 'cleaning_cell' / 'core').rglob('*.py'):
         mods = [m for m in imported_modules(p)
                 if m.startswith(('cleaning_cell.nodes', 'cleaning_cell.sim',
-                                 'cleaning_cell.conversions', 'cleaning_cell.qos'))]
+                                 'cleaning_cell.conversions', 'cleaning_cell.qos',
+                                 'cleaning_cell.tools', 'cleaning_cell.inprocess',
+                                 'cleaning_cell.job', 'cleaning_cell.report',
+                                 'cleaning_cell.bridge'))]
         if mods:
-            bad[p.name] = mods
+            bad[str(p.relative_to(ROOT))] = mods
     assert not bad, f'core imports a higher layer: {bad}'
+
+
+# core/ by the method's parts (README "Layout"), bottom floor first: a subpackage imports only
+# subpackages of lower floors (and config.py, files.py); peers on a floor not each other.
+CORE_FLOORS = [{'geometry'}, {'kinematics'}, {'motion', 'paths', 'perception'}, {'setups'},
+               {'job'}, {'params'}]
+
+
+def test_core_is_subpackages_by_the_method_parts_each_naming_its_section():
+    core = ROOT / 'cleaning_cell' / 'core'
+    flat = sorted(p.name for p in core.glob('*.py') if p.name != '__init__.py')
+    assert not flat, f'flat modules in core/ (put each in its subpackage): {flat}'
+    subs = {p.name for p in core.iterdir() if (p / '__init__.py').is_file()}
+    assert subs == set().union(*CORE_FLOORS), subs
+    for sub in sorted(subs):
+        init = core / sub / '__init__.py'
+        tree = ast.parse(init.read_text())
+        doc = ast.get_docstring(tree) or ''
+        assert '§' in doc, f'{init}: the docstring names no paper section'
+        assert not imported_modules(init), f'{init}: keep the package __init__ free of imports'
+
+
+def test_core_subpackages_import_only_lower_floors():
+    floor = {sub: k for k, subs in enumerate(CORE_FLOORS) for sub in subs}
+    bad = []
+    for sub, k in sorted(floor.items()):
+        for p in sorted((ROOT / 'cleaning_cell' / 'core' / sub).rglob('*.py')):
+            for m in sorted(imported_modules(p)):
+                parts = m.split('.')
+                if parts[:2] == ['cleaning_cell', 'core'] and len(parts) > 2 \
+                        and parts[2] != sub and floor.get(parts[2], len(CORE_FLOORS)) >= k:
+                    bad.append(f'{p.relative_to(ROOT)} imports {m}')
+    assert not bad, 'a core subpackage imports its own floor or one above:\n' + '\n'.join(bad)
 
 
 def test_package_xml_is_format_3_with_the_runtime_dependencies():

@@ -6,8 +6,9 @@ import pytest
 from render_scene import arm_clutter, blob_stain, make_bowl, random_part_pose, render_scene
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.camera_model import camera_from_config
-from cleaning_cell.core.localisation import (
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.perception.camera_model import camera_from_config
+from cleaning_cell.core.perception.localisation import (
     LocalisationError,
     LocalisationParams,
     arm_capsules,
@@ -17,7 +18,6 @@ from cleaning_cell.core.localisation import (
     pose_error,
     preprocess_cloud,
 )
-from cleaning_cell.core.transforms import make_transform
 
 PARAMS = LocalisationParams()
 

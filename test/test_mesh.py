@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from cleaning_cell.core.mesh import (
+from cleaning_cell.core.geometry.mesh import (
     MeshError,
     PartMesh,
     load_mesh,
@@ -379,7 +379,7 @@ def test_validate_off_loads_bad_mesh(tmp_path):
 def test_bad_file_from_command_line_has_no_traceback(tmp_path):
     path = tmp_path / 'garbage.stl'
     path.write_bytes(b'\x00\x01 not an stl')
-    code = ('import sys\nfrom cleaning_cell.core.mesh import load_mesh, MeshError\n'
+    code = ('import sys\nfrom cleaning_cell.core.geometry.mesh import load_mesh, MeshError\n'
             'try:\n    load_mesh(sys.argv[1])\nexcept MeshError as e:\n'
             '    print(e, file=sys.stderr); sys.exit(2)\n')
     res = subprocess.run([sys.executable, '-c', code, str(path)], capture_output=True,
@@ -468,8 +468,9 @@ def test_subdivide_large_mesh_counts():
 
 
 def test_core_modules_import_no_ros():
-    code = ('import sys\nimport cleaning_cell.core.mesh, cleaning_cell.core.surfaces, '
-            'cleaning_cell.core.stain, cleaning_cell.tools.prepare_part\n'
+    code = ('import sys\nimport cleaning_cell.core.geometry.mesh, '
+            'cleaning_cell.core.geometry.surfaces, cleaning_cell.core.geometry.stain, '
+            'cleaning_cell.core.geometry.parts, cleaning_cell.tools.prepare_part\n'
             "bad = [m for m in sys.modules if m.startswith('rclpy') or m.endswith('_msgs')"
             " or m.startswith('std_srvs')]\nprint(bad)\n")
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=ROOT,

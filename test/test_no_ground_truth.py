@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from cleaning_cell.config import load_config
+from cleaning_cell.core.geometry.parts import build_part
 from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings
 from cleaning_cell.inprocess import InProcessCell
 from cleaning_cell.sim.cell import SimCell
-from cleaning_cell.tools.prepare_part import build_part
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -6,8 +6,8 @@ import pytest
 from meshes import flat_grid
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.observation import ObserverStateError, StainObserver
-from cleaning_cell.core.stain_segmentation import Segmentation
+from cleaning_cell.core.perception.observation import ObserverStateError, StainObserver
+from cleaning_cell.core.perception.stain_segmentation import Segmentation
 
 
 def observer(mesh):

@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.oscillation import (
+from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
     ProcessParameters,

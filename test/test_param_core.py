@@ -8,16 +8,15 @@ import pytest
 import yaml
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import LIMITS, ProcessParameters, process_from_config
 from cleaning_cell.core.params.campaign import (
     Campaign,
     CampaignError,
     CampaignSettings,
-    ExperimentResult,
     learning_from_config,
 )
 from cleaning_cell.core.params.experiment import (
     ExperimentError,
+    ExperimentResult,
     StrokeSpec,
     region_mask,
     stroke_performance,
@@ -31,6 +30,7 @@ from cleaning_cell.core.params.gp import (
 )
 from cleaning_cell.core.params.report import learned_yaml, write_outputs
 from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError, ParamSpec
+from cleaning_cell.core.paths.oscillation import LIMITS, ProcessParameters, process_from_config
 
 BASE = ProcessParameters(speed=0.02)
 SPECS = [ParamSpec('speed', 0.005, 0.08, scale='log'), ParamSpec('normal_force', 2.0, 30.0),

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from cleaning_cell.core.pass_sets import (
+from cleaning_cell.core.paths.pass_sets import (
     pass_patch_sets,
     patches_for_pass,
     setups_from_assignment,

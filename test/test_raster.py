@@ -4,8 +4,9 @@ import pytest
 from meshes import flat_grid
 from numpy.testing import assert_allclose
 
-from cleaning_cell.core.coverage import coverage_report
-from cleaning_cell.core.raster import (
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.paths.coverage import coverage_report
+from cleaning_cell.core.paths.raster import (
     RasterSettings,
     boustrophedon,
     islands,
@@ -14,7 +15,6 @@ from cleaning_cell.core.raster import (
     raster_pass,
     slice_faces,
 )
-from cleaning_cell.core.surfaces import make_surface
 
 SPACING, RADIUS, STEP = 0.032, 0.02, 0.01
 

@@ -6,19 +6,18 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.ik import fk_tcp, solve_tool_ik
-from cleaning_cell.core.reach_iiwa import IiwaReachability, iiwa_geometry
-from cleaning_cell.core.reach_puma import PumaReachability, puma_geometry
-from cleaning_cell.core.reachability import (
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.kinematics.ik import fk_tcp, solve_tool_ik
+from cleaning_cell.core.kinematics.reach_iiwa import IiwaReachability, iiwa_geometry
+from cleaning_cell.core.kinematics.reach_puma import PumaReachability, puma_geometry
+from cleaning_cell.core.kinematics.reachability import (
     ExactReachability,
     Reachability,
     cone_basis,
-    make_reachability,
-    reachability_from_config,
     reachable_patches,
 )
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.kinematics.registry import make_reachability, reachability_from_config
+from cleaning_cell.core.kinematics.robots import load_robot
 
 TOL = 10.0
 
@@ -363,7 +362,7 @@ def test_iiwa_geometry_with_margin(iiwa):
 
 
 def test_swivel_is_the_middle_of_the_feasible_arc():
-    from cleaning_cell.core.reach_iiwa import arc_middle
+    from cleaning_cell.core.kinematics.reach_iiwa import arc_middle
 
     assert arc_middle(0.0, 1.0, 0.5, 1.0) == pytest.approx(0.25)
     # one arc is the whole circle: the other's middle, also across +-pi

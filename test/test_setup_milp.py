@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from test_setup_search import COST, brute_force, random_instance
 
-from cleaning_cell.core.cost_model import build_cover_problem, sequence_time
-from cleaning_cell.core.setup_milp import pass_level_bound, solve_milp
+from cleaning_cell.core.setups.cost_model import build_cover_problem, sequence_time
+from cleaning_cell.core.setups.setup_milp import pass_level_bound, solve_milp
 
 
 @pytest.mark.parametrize('lazy', [False, True])

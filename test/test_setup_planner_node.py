@@ -19,13 +19,17 @@ from visualization_msgs.msg import MarkerArray
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
+from cleaning_cell.core.geometry.parts import build_part
+from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.motion.collision import CellCollision
-from cleaning_cell.core.pass_planner import grasp_from_config
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.setup_planning import SetupPlanner, make_contact_check, part_from_stain
+from cleaning_cell.core.paths.pass_planner import grasp_from_config
+from cleaning_cell.core.setups.setup_planning import (
+    SetupPlanner,
+    make_contact_check,
+    part_from_stain,
+)
 from cleaning_cell.inprocess import CONTACT_MARGIN
 from cleaning_cell.qos import LATCHED
-from cleaning_cell.tools.prepare_part import build_part
 
 pytestmark = pytest.mark.graph
 FAR = {'space.region_xyz': [0.55, 0.1, 0.0], 'space.hi': [0.1, 0.1, 0.3],

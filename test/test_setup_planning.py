@@ -7,8 +7,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 from test_setup_search import brute_force
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.cost_model import CostModel, sequence_time
-from cleaning_cell.core.setup_planning import (
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.setups.cost_model import CostModel, sequence_time
+from cleaning_cell.core.setups.setup_planning import (
     Part,
     PlannerSettings,
     SetupPlanner,
@@ -22,9 +23,8 @@ from cleaning_cell.core.setup_planning import (
     solve,
     uncoverable,
 )
-from cleaning_cell.core.setup_sampling import Candidates
-from cleaning_cell.core.setup_space import default_space
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.setups.setup_sampling import Candidates
+from cleaning_cell.core.setups.setup_space import default_space
 
 COST = CostModel(setup_time=30.0, tool_width=0.032, tool_speed=0.02, reposition_time=10.0)
 QUICK = PlannerSettings(sampler='fine_uniform', fine_step=0.25, fine_step_angle=math.pi / 2,
@@ -88,7 +88,7 @@ def test_every_solver_finds_the_optimum(solver):
 
 
 def test_auto_keeps_the_cheaper_plan_when_nothing_is_proved():
-    from cleaning_cell.core.cost_model import build_cover_problem
+    from cleaning_cell.core.setups.cost_model import build_cover_problem
     rng = np.random.default_rng(2)
     cover = rng.random((40, 120)) < 0.15
     passes = rng.integers(1, 4, 120)
@@ -198,9 +198,10 @@ def test_patch_reach_checks_all_three_vertices_in_the_base_frame():
 
 
 def test_patch_reach_matches_reachable_patches_for_a_real_arm():
-    from cleaning_cell.core.reachability import make_reachability, reachable_patches
-    from cleaning_cell.core.robots import load_robot
-    from cleaning_cell.core.surfaces import make_surface
+    from cleaning_cell.core.geometry.surfaces import make_surface
+    from cleaning_cell.core.kinematics.reachability import reachable_patches
+    from cleaning_cell.core.kinematics.registry import make_reachability
+    from cleaning_cell.core.kinematics.robots import load_robot
     robot = load_robot('iiwa')
     reach = make_reachability(robot, 'fast', 10.0)
     mesh = make_surface('schwefel')

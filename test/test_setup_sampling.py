@@ -6,7 +6,8 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.setup_sampling import (
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.setups.setup_sampling import (
     DESCENT_VARIANTS,
     CountingReach,
     descend,
@@ -15,8 +16,7 @@ from cleaning_cell.core.setup_sampling import (
     non_dominated,
     random_sampling,
 )
-from cleaning_cell.core.setup_space import Axis, default_space, setup_space_from_config
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.setups.setup_space import Axis, default_space, setup_space_from_config
 
 TAU = 2 * math.pi
 STEPS = np.array([0.05, 0.05, math.radians(10)])

@@ -6,8 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from cleaning_cell.core.cost_model import CostModel, build_cover_problem, sequence_time
-from cleaning_cell.core.setup_search import _cost_step, _Search, branch_and_bound, row_generation
+from cleaning_cell.core.setups.cost_model import CostModel, build_cover_problem, sequence_time
+from cleaning_cell.core.setups.setup_search import (
+    _cost_step,
+    _Search,
+    branch_and_bound,
+    row_generation,
+)
 
 COST = CostModel(setup_time=20.0, tool_width=0.02, tool_speed=0.05, reposition_time=15.0)
 SETTINGS = [dict(bound=b, branching=br, guiding=g, pruning=p, forced_move=f)

@@ -4,9 +4,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from cleaning_cell.core.camera_model import project
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.transforms import apply, invert
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import apply, invert
+from cleaning_cell.core.perception.camera_model import project
 from cleaning_cell.sim.camera import Camera
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.stain_texture import StainTexture
@@ -54,7 +54,7 @@ def test_cloud_lies_on_part_and_table_within_three_sigma(cell):
         assert np.median(dist) < 1.5 * np.median(sigma[mask])
     # and without noise, exactly on them (the projection matches the renderer)
     _, depth, seg = cell.camera.render(cell.world.client)
-    from cleaning_cell.core.camera_model import backproject  # noqa: PLC0415
+    from cleaning_cell.core.perception.camera_model import backproject  # noqa: PLC0415
 
     clean = apply(cam.T_world_camera, backproject(cam, depth).reshape(-1, 3)).reshape(P.shape)
     m = (seg == cell.world.part) & np.isfinite(depth)

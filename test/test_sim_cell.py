@@ -4,9 +4,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from cleaning_cell.core.camera_model import project
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.transforms import apply, invert, rotate
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import apply, invert, rotate
+from cleaning_cell.core.perception.camera_model import project
 from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell
 
@@ -134,7 +134,7 @@ def test_part_is_held_at_the_grasp_transform(cell):
     T = cell.world.flange_pose('holder') @ cell.world.T_flange_part
     np.testing.assert_allclose(cell.part_pose(), T, atol=1e-9)
     from cleaning_cell.config import load_config  # noqa: PLC0415
-    from cleaning_cell.core.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.core.geometry.transforms import make_transform  # noqa: PLC0415
 
     g = load_config('cell.yaml')
     np.testing.assert_allclose(cell.world.T_flange_part,

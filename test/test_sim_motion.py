@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.surfaces import make_surface
+from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import MotionSettings, RefusedError, canonical_trajectory
@@ -81,7 +81,7 @@ def test_refused_commands_move_nothing(cell):
 
 def go_home(cell, arm, q0):
     """Lift the cleaner's tool 10 cm along its axis, then joint-move to q0."""
-    from cleaning_cell.core.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.core.geometry.transforms import make_transform  # noqa: PLC0415
     from cleaning_cell.sim.motion import solve_tcp_ik  # noqa: PLC0415
 
     names = cell.joint_names(arm)
@@ -254,7 +254,7 @@ def test_motion_that_leaves_a_contact_then_hits_again_is_aborted(cell):
 
 
 def test_tool_pressed_into_the_part_may_lift_off_but_not_press_deeper(cell, mesh):
-    from cleaning_cell.core.transforms import make_transform  # noqa: PLC0415
+    from cleaning_cell.core.geometry.transforms import make_transform  # noqa: PLC0415
     from cleaning_cell.sim.motion import solve_tcp_ik  # noqa: PLC0415
 
     q0 = cell.joint_positions('cleaner')

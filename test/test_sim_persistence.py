@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from cleaning_cell.core.surfaces import make_surface
+from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell, StateFileError
 
@@ -153,7 +153,7 @@ def test_driver_restarted_after_sigkill_keeps_paint_and_joints(probe, tmp_path):
     import signal  # noqa: PLC0415
 
     from cleaning_cell import conversions as cv  # noqa: PLC0415
-    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
 
     # a used cell of the driver's part, without ROS: half its paint gone, the holder turned
     state = tmp_path / 'cell_state.npz'

@@ -6,15 +6,15 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.stain import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.stain import (
     count_components,
     generate_stain,
     generate_stain_blobs,
     stain_for,
     stain_stats,
 )
-from cleaning_cell.core.surfaces import demo_bowl, schwefel_surface
+from cleaning_cell.core.geometry.surfaces import demo_bowl, schwefel_surface
 
 
 @pytest.fixture(scope='module')

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.stain_segmentation import (
+from cleaning_cell.core.perception.stain_segmentation import (
     SegmentationError,
     SegmentationParams,
     overlay,
@@ -123,7 +123,7 @@ def test_params_from_config():
 def test_palette_keeps_the_first_views_levels():
     """After cleaning, paint is a continuum between the levels; a palette from the first view
     classifies it by nearest level, where a fresh relative k-means merges it into clean."""
-    from cleaning_cell.core.stain_segmentation import SegmentationParams, segment_stain
+    from cleaning_cell.core.perception.stain_segmentation import SegmentationParams, segment_stain
 
     clean = np.array([226.0, 220.0, 204.0])
     f = np.array([0.60, 0.52, 0.46])

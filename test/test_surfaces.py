@@ -8,8 +8,8 @@ import open3d as o3d
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from cleaning_cell.core.mesh import validate_mesh
-from cleaning_cell.core.surfaces import (
+from cleaning_cell.core.geometry.mesh import validate_mesh
+from cleaning_cell.core.geometry.surfaces import (
     SCHWEFEL_G_MAX,
     SURFACES,
     concave_bowl,

@@ -4,12 +4,13 @@ import pytest
 from meshes import flat_grid
 from numpy.testing import assert_allclose, assert_array_equal
 
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.pass_planner import PassPlanner
-from cleaning_cell.core.raster import RasterLine
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.surfaces import make_surface
-from cleaning_cell.core.tool_path import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.surfaces import make_surface
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.core.paths.pass_planner import PassPlanner
+from cleaning_cell.core.paths.raster import RasterLine
+from cleaning_cell.core.paths.tool_path import (
     SurfaceProjector,
     clamp_to_cone,
     fit_arc_length_spline,
@@ -22,7 +23,6 @@ from cleaning_cell.core.tool_path import (
     transit_poses,
     travel_tangents,
 )
-from cleaning_cell.core.transforms import make_transform
 
 grid = flat_grid
 
@@ -227,7 +227,7 @@ def _floor_and_wall() -> PartMesh:
 
 
 def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
-    from cleaning_cell.core.oscillation import ProcessParameters
+    from cleaning_cell.core.paths.oscillation import ProcessParameters
 
     mesh = _floor_and_wall()
     xs = np.array([0.0, 0.07, 0.074, 0.077, 0.08, 0.09])

@@ -103,10 +103,10 @@ if __name__ == '__main__':
 
 from graph_utils import NodeProcess, wait_for  # noqa: E402
 
-from cleaning_cell.core.pass_planner import PassPlanner  # noqa: E402
-from cleaning_cell.core.robots import load_robot  # noqa: E402
-from cleaning_cell.core.transforms import make_transform  # noqa: E402
-from cleaning_cell.tools.prepare_part import build_part  # noqa: E402
+from cleaning_cell.core.geometry.parts import build_part  # noqa: E402
+from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
+from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
+from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: E402
 
 
 @pytest.fixture(scope='module')

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from render_scene import arm_clutter, blob_stain, facing_pose, make_bowl, render_scene
 
-from cleaning_cell.core.camera_model import (
+from cleaning_cell.core.geometry.transforms import apply, invert, make_transform
+from cleaning_cell.core.perception.camera_model import (
     camera_from_config,
     camera_pose_from_eye_target,
     project,
 )
-from cleaning_cell.core.localisation import localise, part_model
-from cleaning_cell.core.transforms import apply, invert, make_transform
-from cleaning_cell.core.triangle_passes import (
+from cleaning_cell.core.perception.localisation import localise, part_model
+from cleaning_cell.core.perception.triangle_passes import (
     MeshProjector,
     TriangleObservation,
     VisibilityParams,
@@ -99,7 +99,7 @@ def test_occluded_and_grazing_pixels_are_not_visible(bowl, camera, projector):
 def test_votes_majority_and_previous_estimate():
     ids = np.array([[0, 0, 0, 1], [1, 1, 2, -1]])
     labels = np.array([[2, 2, 1, 0], [1, 0, 3, -1]])
-    from cleaning_cell.core.triangle_passes import PartView
+    from cleaning_cell.core.perception.triangle_passes import PartView
     view = PartView(ids, np.ones(ids.shape), ids >= 0, np.ones(ids.shape),
                     np.zeros(ids.shape + (3,)))
     view.visible[1, 2] = False                    # triangle 2 occluded

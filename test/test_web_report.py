@@ -51,7 +51,7 @@ def _record(path: Path, mesh) -> None:
     from visualization_msgs.msg import Marker, MarkerArray
 
     from cleaning_cell import conversions as conv
-    from cleaning_cell.core.transforms import make_transform
+    from cleaning_cell.core.geometry.transforms import make_transform
     from cleaning_cell.tools.recorder import McapSink
 
     rng = np.random.default_rng(1)
@@ -104,8 +104,8 @@ def _record(path: Path, mesh) -> None:
 
 @pytest.fixture(scope='module')
 def job_folder(tmp_path_factory):
+    from cleaning_cell.core.geometry.parts import node_part_mesh
     from cleaning_cell.report import summarise, write_report
-    from cleaning_cell.tools.prepare_part import node_part_mesh
 
     out = tmp_path_factory.mktemp('web_report') / 'report'
     (out / 'job').mkdir(parents=True)

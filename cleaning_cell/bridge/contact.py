@@ -8,7 +8,7 @@ Per control period (dt s) the commanded joints are
 - q_ref: the path's joint waypoints (the cell's path IK, sim/motion.py plan_contact) linearly
   interpolated in time;
 - o_x, o_y: the oscillation overlay as the displacement the commanded Cartesian stiffness would
-  give the force oscillation, x = F / S (core/oscillation.py ProcessParameters
+  give the force oscillation, x = F / S (core/paths/oscillation.py ProcessParameters
   .displacement_amplitudes), capped at ``max_offset``;
 - d_n: the normal offset (into the surface, tool +z) of an admittance loop on the measured
   pressing force: a feed-forward F_d / k (k the expected contact stiffness, ramped in over
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cleaning_cell.core.oscillation import LISSAJOUS_PHASE, ProcessParameters
+from cleaning_cell.core.paths.oscillation import LISSAJOUS_PHASE, ProcessParameters
 
 #: lbr_fri_ros2_stack and kroshu/kuka_drivers: what each offers per arm namespace (the names
 #: are relative to the arm's robot namespace). Sources in the README section "Swapping the sim

@@ -35,6 +35,8 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import ConfigError, load_config
+from cleaning_cell.core.geometry.parts import demo_part_name
+from cleaning_cell.core.geometry.transforms import rotation_angle
 from cleaning_cell.core.job.sequencer import (
     JobError,
     JobSequencer,
@@ -43,12 +45,10 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
-from cleaning_cell.core.oscillation import process_from_config
-from cleaning_cell.core.transforms import rotation_angle
+from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.inprocess import part_views
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
-from cleaning_cell.tools.prepare_part import demo_part_name
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 #: s between re-sends of a trajectory request not yet acknowledged (a request published while

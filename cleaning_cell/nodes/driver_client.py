@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.core.job.ports import ARMS, CommandResult
-from cleaning_cell.core.oscillation import driver_parameters
+from cleaning_cell.core.paths.oscillation import driver_parameters
 from cleaning_cell.qos import COMMAND, SENSOR
 
 

@@ -64,15 +64,15 @@ from cleaning_cell.bridge.contact import (
     wrench_from_external_torques,
 )
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import (
+from cleaning_cell.core.geometry.transforms import invert, make_transform
+from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.paths.oscillation import (
     PATTERNS,
     PLANES,
     PROCESS_LIMITS,
     ProcessParameters,
     process_from_config,
 )
-from cleaning_cell.core.robots import RobotModel, load_robot
-from cleaning_cell.core.transforms import invert, make_transform
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import COMMAND, SENSOR
 from cleaning_cell.sim.abrasion import check_process_value
@@ -344,7 +344,7 @@ class KukaBridge(Node):
         return ProcessParameters(**values)
 
     def _load_part(self) -> None:
-        from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
             build_part,
             demo_part_name,
             load_prepared,
@@ -374,8 +374,8 @@ class KukaBridge(Node):
             contact_start_tolerance=0.002)
 
     def _path_ik(self):
-        from cleaning_cell.core.joint_path import PathIk  # noqa: PLC0415
-        from cleaning_cell.core.pass_planner import settings_from_config  # noqa: PLC0415
+        from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_planner import settings_from_config  # noqa: PLC0415
 
         track = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg).track
         return PathIk(self.links['cleaner'].robot, track)

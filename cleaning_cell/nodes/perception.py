@@ -25,13 +25,13 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.localisation import LocalisationError
-from cleaning_cell.core.mesh import MeshError, PartMesh
-from cleaning_cell.core.observation import ObserverStateError, StainObserver
-from cleaning_cell.core.stain_segmentation import SegmentationError, overlay
+from cleaning_cell.core.geometry.mesh import MeshError, PartMesh
+from cleaning_cell.core.geometry.parts import node_part_mesh
+from cleaning_cell.core.perception.localisation import LocalisationError
+from cleaning_cell.core.perception.observation import ObserverStateError, StainObserver
+from cleaning_cell.core.perception.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import LATCHED, SENSOR
-from cleaning_cell.tools.prepare_part import node_part_mesh
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
 SATURATED_LEVEL = 250        # a pixel whose every channel is at least this is white (8 bit)
@@ -52,7 +52,8 @@ def _descriptor(text: str, lo: float | None = None, hi: float | None = None,
 
 
 class PerceptionNode(Node):
-    """Thin adapter: parameters -> messages -> core.localisation / triangle_passes -> messages."""
+    """Thin adapter: parameters -> messages -> core.perception (localisation, triangle_passes)
+    -> messages."""
 
     def __init__(self) -> None:
         super().__init__('perception')

@@ -35,9 +35,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.cost_model import cost_model_from_config
-from cleaning_cell.core.mesh import MeshError  # open3d loaded before the node exists
-from cleaning_cell.core.setup_planning import (
+from cleaning_cell.core.geometry.mesh import MeshError  # open3d loaded before the node exists
+from cleaning_cell.core.geometry.parts import node_part_mesh
+from cleaning_cell.core.setups.cost_model import cost_model_from_config
+from cleaning_cell.core.setups.setup_planning import (
     Part,
     PlanCancelledError,
     SetupPlan,
@@ -45,10 +46,9 @@ from cleaning_cell.core.setup_planning import (
     make_contact_check,
     settings_from_config,
 )
-from cleaning_cell.core.setup_space import setup_space_from_config
+from cleaning_cell.core.setups.setup_space import setup_space_from_config
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import LATCHED
-from cleaning_cell.tools.prepare_part import node_part_mesh
 
 SECTION = 'setup_planner.ros__parameters'
 NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
@@ -159,7 +159,7 @@ def check_planner_config(cfg: Config) -> None:
 
 
 class SetupPlannerNode(Node):
-    """Thin adapter: stain map -> core.setup_planning.SetupPlanner -> plan messages."""
+    """Thin adapter: stain map -> core.setups.setup_planning.SetupPlanner -> plan messages."""
 
     def __init__(self) -> None:
         super().__init__('setup_planner')
@@ -270,11 +270,11 @@ class SetupPlannerNode(Node):
             return self._planner
 
     def _contact_check(self):
-        """The exact check's collision test (core/setup_planning.make_contact_check) on the
+        """The exact check's collision test (core/setups/setup_planning.make_contact_check) on the
         cell's collision model with this part on the holder at cell.yaml's grasp."""
+        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
         from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
-        from cleaning_cell.core.pass_planner import grasp_from_config  # noqa: PLC0415
-        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_planner import grasp_from_config  # noqa: PLC0415
         from cleaning_cell.inprocess import CONTACT_MARGIN  # noqa: PLC0415
 
         grasp = grasp_from_config(self.cell)

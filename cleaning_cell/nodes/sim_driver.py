@@ -29,7 +29,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import process_from_config
+from cleaning_cell.core.geometry.parts import build_part, demo_part_name, load_prepared
+from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
 from cleaning_cell.sim.abrasion import (
@@ -42,7 +43,6 @@ from cleaning_cell.sim.abrasion import (
 from cleaning_cell.sim.cell import SimCell, StateFileError
 from cleaning_cell.sim.motion import MotionResult
 from cleaning_cell.sim.world import ARMS
-from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 GROUND_TRUTH = 'ground_truth'   # namespace of the evaluation-only topics
 RATE_LIMITS = {'state_rate': (1.0, 1000.0), 'camera_rate': (0.0, 30.0)}   # Hz

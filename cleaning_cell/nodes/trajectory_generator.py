@@ -55,8 +55,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
+from cleaning_cell.core.geometry.parts import build_part, demo_part_name, load_prepared
+from cleaning_cell.core.geometry.transforms import invert, rotation_angle
 from cleaning_cell.core.job.executor import PassExecutor
-from cleaning_cell.core.oscillation import (
+from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
     ProcessParameters,
@@ -64,21 +67,18 @@ from cleaning_cell.core.oscillation import (
     process_from_config,
     validate_process,
 )
-from cleaning_cell.core.pass_planner import (
+from cleaning_cell.core.paths.pass_planner import (
     PassPlan,
     PassPlanner,
     arm_velocity_limits,
     grasp_from_config,
     settings_from_config,
 )
-from cleaning_cell.core.pass_sets import SetupPatches, setups_from_assignment
-from cleaning_cell.core.robots import load_robot
-from cleaning_cell.core.transforms import invert, rotation_angle
+from cleaning_cell.core.paths.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import COMMAND, LATCHED
-from cleaning_cell.tools.prepare_part import build_part, demo_part_name, load_prepared
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 RESULT_SCHEMA = 'cleaning_cell/trajectory_result'

@@ -34,7 +34,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.oscillation import PATTERNS, PLANES, PROCESS_LIMITS, ProcessParameters
+from cleaning_cell.core.paths.oscillation import (
+    PATTERNS,
+    PLANES,
+    PROCESS_LIMITS,
+    ProcessParameters,
+)
 
 # The process parameters of the driver contract are defined once, in core (the trajectory side
 # sends them, the driver checks and applies them).

@@ -9,7 +9,7 @@ import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.camera_model import (
+from cleaning_cell.core.perception.camera_model import (
     CameraModel,
     backproject,
     camera_from_config,

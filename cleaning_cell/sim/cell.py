@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.files import atomic_write
-from cleaning_cell.core.robots import RobotModel, load_robot
+from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.files import atomic_write
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
 from cleaning_cell.sim.camera import Camera, Frame
 from cleaning_cell.sim.motion import (
@@ -118,8 +118,8 @@ class SimCell:
         # planner tracks paths with), so the arm's redundancy is resolved as planned
         self.path_ik = None
         if self.sim.get_str('contact.ik', 'path', choices=('path', 'pose')) == 'path':
-            from cleaning_cell.core.joint_path import PathIk  # noqa: PLC0415
-            from cleaning_cell.core.pass_planner import settings_from_config  # noqa: PLC0415
+            from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
+            from cleaning_cell.core.paths.pass_planner import settings_from_config  # noqa: PLC0415
 
             track = settings_from_config(load_config('trajectory.yaml'), self.cell).track
             self.path_ik = PathIk(self.robots['cleaner'], track)

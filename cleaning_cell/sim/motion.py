@@ -14,10 +14,10 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
+from cleaning_cell.core.geometry.transforms import invert, make_transform
 from cleaning_cell.core.job.ports import CommandResult
-from cleaning_cell.core.joint_path import PathIk
-from cleaning_cell.core.robots import RobotModel
-from cleaning_cell.core.transforms import invert, make_transform
+from cleaning_cell.core.kinematics.robots import RobotModel
+from cleaning_cell.core.paths.joint_path import PathIk
 from cleaning_cell.sim.abrasion import AbrasionModel, ProcessParams, StainState
 from cleaning_cell.sim.world import SimWorld, describe
 
@@ -365,7 +365,7 @@ def plan_contact(robot: RobotModel, world: SimWorld, surface: SurfaceQuery,
                  path_ik: PathIk | None = None) -> ContactPlan:
     """Validate a contact path against the part, the force limit, IK and velocity limits;
     raises RefusedError naming the first problem. ``path_ik``: the cell's path IK (the one the
-    planner follows paths with, core/joint_path.py) — the controller then resolves the arm's
+    planner follows paths with, core/paths/joint_path.py) — the controller then resolves the arm's
     redundancy along the path as the planner did; without it, pose-by-pose DLS IK."""
     t = np.asarray(times, float).reshape(-1)
     P = np.asarray(poses, float)

@@ -14,7 +14,7 @@ import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.transforms import invert, make_transform, to_quat
+from cleaning_cell.core.geometry.transforms import invert, make_transform, to_quat
 from cleaning_cell.sim.stain_texture import StainTexture
 
 ARMS = ('holder', 'cleaner')

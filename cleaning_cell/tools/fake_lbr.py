@@ -47,8 +47,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.core.robots import RobotModel, load_robot
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
 from cleaning_cell.nodes.node_main import StartupError, run_node
 
 ARMS = ('holder', 'cleaner')
@@ -205,7 +205,7 @@ class FakeLbr(Node):
     def _load_part(self) -> None:
         import open3d as o3d  # noqa: PLC0415
 
-        from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
             build_part,
             demo_part_name,
             load_prepared,

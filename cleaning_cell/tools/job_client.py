@@ -149,13 +149,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def write(out: Path, folder: Path, part: str | None, images, lines, wall: float, say) -> int:
     """The report from the saved job state; 0 clean, 1 stopped early."""
-    from cleaning_cell.core.job.sequencer import JobStore  # noqa: PLC0415
-    from cleaning_cell.report import write_report  # noqa: PLC0415
-    from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
         build_part,
         demo_part_name,
         load_prepared_part,
     )
+    from cleaning_cell.core.job.sequencer import JobStore  # noqa: PLC0415
+    from cleaning_cell.report import write_report  # noqa: PLC0415
 
     state = JobStore(folder).load()
     if state is None:

@@ -29,7 +29,6 @@ import numpy as np
 
 from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.job.ports import CommandResult
-from cleaning_cell.core.oscillation import ProcessParameters, process_from_config
 from cleaning_cell.core.params.campaign import (
     Campaign,
     CampaignError,
@@ -38,6 +37,7 @@ from cleaning_cell.core.params.campaign import (
 )
 from cleaning_cell.core.params.experiment import ExperimentError, StrokeExperiment
 from cleaning_cell.core.params.space import ParameterSpaceError
+from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
 
 
 def _joint_move_time(q0: np.ndarray, q1: np.ndarray, vmax: np.ndarray, scale: float = 0.4
@@ -51,10 +51,10 @@ class InProcessCoupon:
     """A CouponCell over an in-process SimCell and StainObserver (tests, benchmarks)."""
 
     def __init__(self, part: str = 'test_coupon'):
-        from cleaning_cell.core.observation import StainObserver  # noqa: PLC0415
-        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
+        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
         from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
-        from cleaning_cell.tools.prepare_part import build_part  # noqa: PLC0415
 
         pp = build_part(part)
         self.mesh = pp.mesh
@@ -284,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ParameterSpaceError, CampaignError, TypeError) as exc:
         print(f'learn_parameters: {exc}', file=sys.stderr)
         return 2
-    from cleaning_cell.tools.prepare_part import build_part  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
 
     mesh = build_part(lc.part).mesh
     if args.cell == 'inprocess':

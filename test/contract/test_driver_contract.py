@@ -20,7 +20,7 @@ ARMS = ('holder', 'cleaner')
 
 def part_mesh():
     """The part the driver holds: $CLEANING_CELL_PART_FOLDER (prepared) or the demo part."""
-    from cleaning_cell.tools.prepare_part import (  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
         build_part,
         demo_part_name,
         load_prepared,

@@ -12,7 +12,7 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 
 from cleaning_cell import conversions as cv  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.transforms import make_transform  # noqa: E402
+from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
 from cleaning_cell.qos import LATCHED  # noqa: E402
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow,
@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow,
 
 
 def test_ground_truth_stain_and_part_pose(driver):
-    from cleaning_cell.tools.prepare_part import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
 
     _, probe = driver
     got = []

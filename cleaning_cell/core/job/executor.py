@@ -16,10 +16,10 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from cleaning_cell.core.geometry.transforms import invert
 from cleaning_cell.core.job.ports import Arms, CommandResult, FreeMotion, FreeMotions
-from cleaning_cell.core.joint_path import PathIk, retime_start, time_path
-from cleaning_cell.core.pass_planner import Motion, PassPlan, PassPlanner
-from cleaning_cell.core.transforms import invert
+from cleaning_cell.core.paths.joint_path import PathIk, retime_start, time_path
+from cleaning_cell.core.paths.pass_planner import Motion, PassPlan, PassPlanner
 
 #: rad kept inside the joint limits by the lifts into and out of contact
 LIFT_MARGIN = float(np.radians(1.0))

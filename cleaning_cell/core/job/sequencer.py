@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-from cleaning_cell.core.files import atomic_write
+from cleaning_cell.files import atomic_write
 
 STATE_SCHEMA = 'cleaning_cell/job_state'
 STATE_VERSION = 1

@@ -23,8 +23,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.robots import resolve_urdf
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.kinematics.robots import resolve_urdf
 
 ARMS = ('holder', 'cleaner')                  # q order of the combined model
 N_JOINTS = 7

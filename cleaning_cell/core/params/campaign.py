@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -18,9 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.files import atomic_write
-from cleaning_cell.core.oscillation import ProcessParameters
-from cleaning_cell.core.params.experiment import StrokeSpec
+from cleaning_cell.core.params.experiment import ExperimentResult, StrokeSpec
 from cleaning_cell.core.params.gp import (
     PerformanceGP,
     candidate_set,
@@ -28,6 +26,8 @@ from cleaning_cell.core.params.gp import (
     select_next,
 )
 from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError
+from cleaning_cell.core.paths.oscillation import ProcessParameters
+from cleaning_cell.files import atomic_write
 
 SCHEMA = 'cleaning_cell/param_campaign'
 VERSION = 1
@@ -117,26 +117,6 @@ def learning_from_config(cfg: Config, base: ProcessParameters, section: str = 'l
     except (TypeError, ValueError) as exc:
         raise ParameterSpaceError(f'{src}.stroke: {exc}') from None
     return LearningConfig(space, settings, stroke, str(sec.get('part', 'test_coupon')))
-
-
-@dataclass
-class ExperimentResult:
-    """What one experiment measured: C_p (from perception before / after), the stroke's outcome
-    (succeeded / aborted / refused, the driver's reason), its robot time (s), the region's
-    stained area before and after (m^2), and extra values (perception's own C_p, ...)."""
-
-    c_p: float
-    outcome: str = 'succeeded'
-    reason: str = ''
-    duration: float = 0.0
-    a0: float = 0.0
-    a1: float = 0.0
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def rate(self) -> float:
-        """m^2/s of stain cleaned per second of stroke (0 without a duration)."""
-        return (self.a0 - self.a1) / self.duration if self.duration > 0 else 0.0
 
 
 class ExperimentRunner(Protocol):

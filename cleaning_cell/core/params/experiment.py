@@ -13,14 +13,14 @@ weighs each triangle by its area, the same measure on the part instead of in the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.core.job.ports import CommandResult
-from cleaning_cell.core.oscillation import ProcessParameters
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 
 
 class ExperimentError(RuntimeError):
@@ -138,6 +138,26 @@ def stroke_poses(vertices: ArrayLike, faces: ArrayLike, T_world_part: ArrayLike,
 
 # ---------------------------------------------------------------------- one experiment, any cell
 
+@dataclass
+class ExperimentResult:
+    """What one experiment measured: C_p (from perception before / after), the stroke's outcome
+    (succeeded / aborted / refused, the driver's reason), its robot time (s), the region's
+    stained area before and after (m^2), and extra values (perception's own C_p, ...)."""
+
+    c_p: float
+    outcome: str = 'succeeded'
+    reason: str = ''
+    duration: float = 0.0
+    a0: float = 0.0
+    a1: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def rate(self) -> float:
+        """m^2/s of stain cleaned per second of stroke (0 without a duration)."""
+        return (self.a0 - self.a1) / self.duration if self.duration > 0 else 0.0
+
+
 class CouponCell(Protocol):
     """What an experiment needs of a cell (DDS clients of the driver and perception, or the
     in-process sim): each call blocks until done."""
@@ -200,8 +220,6 @@ class StrokeExperiment:
         raise AssertionError('unreachable')
 
     def run(self, process: ProcessParameters):
-        from cleaning_cell.core.params.campaign import ExperimentResult  # noqa: PLC0415
-
         msg = self.cell.repaint()
         res = self.cell.home_cleaner()
         if not res.ok:

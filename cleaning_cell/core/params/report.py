@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cleaning_cell.core.files import atomic_write
 from cleaning_cell.core.params.campaign import Campaign
+from cleaning_cell.files import atomic_write
 
 
 def learned_yaml(campaign: Campaign, learned: dict) -> str:

@@ -3,9 +3,9 @@ learned, their bounds, and the mapping between the unit cube the GP works in and
 ``process.*`` values.
 
 The bounds come from the learning configuration (config/learning.yaml ``parameters``) and are
-checked against the controller's limits (:data:`cleaning_cell.core.oscillation.LIMITS`, what the
-driver validates every ``process.*`` value against) and the part's force limit: a space whose
-bounds the driver would refuse is an error, so no proposal of it is ever refused.
+checked against the controller's limits (:data:`cleaning_cell.core.paths.oscillation.LIMITS`,
+what the driver validates every ``process.*`` value against) and the part's force limit: a space
+whose bounds the driver would refuse is an error, so no proposal of it is ever refused.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.core.oscillation import LIMITS, ProcessParameters, validate_process
+from cleaning_cell.core.paths.oscillation import LIMITS, ProcessParameters, validate_process
 
 
 class ParameterSpaceError(ValueError):

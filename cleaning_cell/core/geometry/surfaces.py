@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from cleaning_cell.core.mesh import PartMesh, subdivide_to_area
+from cleaning_cell.core.geometry.mesh import PartMesh, subdivide_to_area
 
 SYNTHETIC_MAX_FACE_AREA = 1.5e-4   # m^2 (1.5 cm^2, §IX-A)
 DEMO_MAX_FACE_AREA = 1.0e-5        # m^2 (10 mm^2, §IX-B)

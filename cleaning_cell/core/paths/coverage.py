@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import PartMesh
 
 
 @dataclass

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cleaning_cell.core.reachability import ConeSearchReachability
-from cleaning_cell.core.robots import RobotModel
+from cleaning_cell.core.kinematics.reachability import ConeSearchReachability
+from cleaning_cell.core.kinematics.robots import RobotModel
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.ik import solve_tool_ik
-from cleaning_cell.core.robots import RobotModel
-from cleaning_cell.core.transforms import apply, rotate
+from cleaning_cell.core.geometry.transforms import apply, rotate
+from cleaning_cell.core.kinematics.ik import solve_tool_ik
+from cleaning_cell.core.kinematics.robots import RobotModel
 
 METHODS = ('fast', 'exact')
 
@@ -315,46 +315,6 @@ class ExactReachability:
                 Q[i] = res.q
         self.last_q = Q
         return ok
-
-
-def make_reachability(robot: RobotModel, method: str = 'fast', tilt_tolerance_deg: float = 10.0,
-                      joint_margin: float = 0.0, **kw) -> Reachability:
-    """The reachability test of ``robot``: ``'fast'`` (analytic, per robot kind) or ``'exact'``.
-
-    ``joint_margin`` (rad, >= 0): joints must stay this far inside their limits (cell.yaml
-    ``reachability.joint_margin_deg`` via :func:`reachability_from_config`; 0 = the bare limits).
-    ``kw`` go to the implementation (exact: seeds, rng_seed, position_tol, witness; fast:
-    rings).
-    """
-    kw['joint_margin'] = joint_margin
-    if method == 'exact':
-        return ExactReachability(robot, tilt_tolerance_deg, **kw)
-    if method != 'fast':
-        raise ValueError(f'reachability method must be one of {list(METHODS)}, got {method!r}')
-    if robot.kind == 'iiwa':
-        from cleaning_cell.core.reach_iiwa import IiwaReachability  # noqa: PLC0415
-
-        return IiwaReachability(robot, tilt_tolerance_deg, **kw)
-    if robot.kind == 'puma560':
-        from cleaning_cell.core.reach_puma import PumaReachability  # noqa: PLC0415
-
-        return PumaReachability(robot, tilt_tolerance_deg, **kw)
-    raise ValueError(f"no fast reachability for robot kind {robot.kind!r}; use method='exact'")
-
-
-def reachability_from_config(robot: RobotModel, cfg: Config, method: str | None = None,
-                             **kw) -> Reachability:
-    """make_reachability with method, tilt tolerance, joint margin and exact-IK settings from
-    ``cell.yaml``."""
-    method = method or cfg.get_str('reachability.method', 'fast', choices=METHODS)
-    tol = cfg.get_float('tool.tilt_tolerance_deg', lo=0.0, hi=89.0)
-    kw.setdefault('joint_margin', joint_margin_from_config(cfg))
-    if method == 'exact':
-        kw.setdefault('seeds', cfg.get_int('reachability.exact_seeds', 12, lo=0, hi=1000))
-        kw.setdefault('rng_seed', cfg.get_int('reachability.exact_seed', 3))
-        kw.setdefault('position_tol', cfg.get_float('reachability.exact_position_tol', 1e-4,
-                                                    lo=1e-9, hi=0.01))
-    return make_reachability(robot, method, tol, **kw)
 
 
 def joint_margin_from_config(cfg: Config) -> float:

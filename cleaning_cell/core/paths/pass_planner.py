@@ -20,9 +20,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.coverage import CoverageReport, coverage_report
-from cleaning_cell.core.ik import IkResult
-from cleaning_cell.core.joint_path import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import invert, make_transform
+from cleaning_cell.core.kinematics.ik import IkResult
+from cleaning_cell.core.kinematics.robots import RobotModel
+from cleaning_cell.core.paths.coverage import CoverageReport, coverage_report
+from cleaning_cell.core.paths.joint_path import (
     PathIk,
     TrackSettings,
     adapt_axes,
@@ -30,12 +33,10 @@ from cleaning_cell.core.joint_path import (
     reachability_pair,
     time_path,
 )
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.oscillation import ProcessParameters, process_from_config
-from cleaning_cell.core.pass_sets import patches_for_pass
-from cleaning_cell.core.raster import RasterSettings, boustrophedon, raster_pass
-from cleaning_cell.core.robots import RobotModel
-from cleaning_cell.core.tool_path import (
+from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.pass_sets import patches_for_pass
+from cleaning_cell.core.paths.raster import RasterSettings, boustrophedon, raster_pass
+from cleaning_cell.core.paths.tool_path import (
     ContactSegment,
     SurfaceProjector,
     approach_poses,
@@ -46,7 +47,6 @@ from cleaning_cell.core.tool_path import (
     tool_frames,
     transit_poses,
 )
-from cleaning_cell.core.transforms import invert, make_transform
 
 MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
 

@@ -13,7 +13,7 @@ import scipy.sparse
 from scipy.sparse.csgraph import dijkstra
 
 from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import PartMesh
 
 N_FOURIER = 12          # random Fourier features of the smooth noise that roughens blob outlines
 NOISE_FREQUENCY = 3.0   # noise wave number, in 1 / (blob size)

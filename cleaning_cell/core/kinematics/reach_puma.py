@@ -9,8 +9,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from cleaning_cell.core.reachability import ConeSearchReachability
-from cleaning_cell.core.robots import RobotModel
+from cleaning_cell.core.kinematics.reachability import ConeSearchReachability
+from cleaning_cell.core.kinematics.robots import RobotModel
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,8 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from cleaning_cell.core.cost_model import CoverProblem, restrict
-from cleaning_cell.core.setup_sampling import pack_rows
+from cleaning_cell.core.setups.cost_model import CoverProblem, restrict
+from cleaning_cell.core.setups.setup_sampling import pack_rows
 
 BOUNDS = ('paper', 'strong')
 BRANCHINGS = ('all', 'element')

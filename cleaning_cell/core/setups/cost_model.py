@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.setup_sampling import non_dominated
+from cleaning_cell.core.setups.setup_sampling import non_dominated
 
 
 @dataclass(frozen=True)

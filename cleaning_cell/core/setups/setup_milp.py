@@ -17,8 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import Bounds, LinearConstraint, milp
 
-from cleaning_cell.core.cost_model import CostModel, CoverProblem, build_cover_problem
-from cleaning_cell.core.setup_search import (
+from cleaning_cell.core.setups.cost_model import CostModel, CoverProblem, build_cover_problem
+from cleaning_cell.core.setups.setup_search import (
     SearchResult,
     branch_and_bound,
     relative_gap,

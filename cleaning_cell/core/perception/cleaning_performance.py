@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.core.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import PartMesh
 
 
 @dataclass(frozen=True)

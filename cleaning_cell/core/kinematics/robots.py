@@ -14,9 +14,9 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError, load_config, package_root
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.transforms import make_transform
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1]  # .../cleaning_cell
+PACKAGE_DIR = Path(__file__).resolve().parents[2]  # .../cleaning_cell
 
 #: Robot kinds known to the analytic reachability tests, keyed by the URDF ``<robot name>``.
 KINDS = {'lbr_iiwa': 'iiwa', 'puma560': 'puma560'}

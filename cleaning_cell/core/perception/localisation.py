@@ -14,10 +14,10 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.camera_model import CameraModel
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.transforms import apply, invert, rotation_angle
-from cleaning_cell.core.triangle_passes import MeshProjector
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import apply, invert, rotation_angle
+from cleaning_cell.core.perception.camera_model import CameraModel
+from cleaning_cell.core.perception.triangle_passes import MeshProjector
 
 reg = o3d.pipelines.registration
 Mat4 = NDArray[np.float64]

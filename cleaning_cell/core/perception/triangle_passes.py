@@ -10,14 +10,14 @@ import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.camera_model import CameraModel, depth_noise_sigma, project
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.stain_segmentation import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import apply, invert, rotate
+from cleaning_cell.core.perception.camera_model import CameraModel, depth_noise_sigma, project
+from cleaning_cell.core.perception.stain_segmentation import (
     Segmentation,
     SegmentationParams,
     segment_stain,
 )
-from cleaning_cell.core.transforms import apply, invert, rotate
 
 Mat4 = NDArray[np.float64]
 

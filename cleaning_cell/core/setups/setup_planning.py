@@ -15,15 +15,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.cost_model import (
+from cleaning_cell.core.geometry.transforms import apply, invert, make_transform, rotate
+from cleaning_cell.core.setups.cost_model import (
     CostModel,
     CoverProblem,
     build_cover_problem,
     cost_model_from_config,
     sequence_time,
 )
-from cleaning_cell.core.setup_milp import solve_milp
-from cleaning_cell.core.setup_sampling import (
+from cleaning_cell.core.setups.setup_milp import solve_milp
+from cleaning_cell.core.setups.setup_sampling import (
     DESCENT_VARIANTS,
     KEEP_MODES,
     SAMPLERS,
@@ -35,15 +36,14 @@ from cleaning_cell.core.setup_sampling import (
     hierarchical,
     random_sampling,
 )
-from cleaning_cell.core.setup_search import (
+from cleaning_cell.core.setups.setup_search import (
     BOUNDS,
     BRANCHINGS,
     SearchResult,
     branch_and_bound,
     relative_gap,
 )
-from cleaning_cell.core.setup_space import SetupSpace, setup_space_from_config
-from cleaning_cell.core.transforms import apply, invert, make_transform, rotate
+from cleaning_cell.core.setups.setup_space import SetupSpace, setup_space_from_config
 
 SOLVERS = ('auto', 'milp', 'branch_and_bound')
 CONFIRM = ('none', 'exact')
@@ -450,7 +450,7 @@ def make_holder_check(holder, T_flange_part: ArrayLike, ik_seeds: int = 4,
                       rng_seed: int = 3) -> Callable[[NDArray[np.float64]], bool]:
     """T_world_part -> bool: the holding arm reaches the flange pose that puts the part there
     through the grasp ``T_flange_part`` (4, 4) (pose IK on the holder, ``ik.solve_pose_ik``)."""
-    from cleaning_cell.core.ik import solve_pose_ik  # noqa: PLC0415
+    from cleaning_cell.core.kinematics.ik import solve_pose_ik  # noqa: PLC0415
 
     T_part_flange = invert(np.asarray(T_flange_part, dtype=np.float64))
     T_base_world = invert(holder.T_world_base)
@@ -472,7 +472,7 @@ def make_contact_check(holder, T_flange_part: ArrayLike, collision, margin: floa
     CellCollision, its part on the holder's flange through the grasp ``T_flange_part``;
     ``margin`` m) while the holder presents the part at T_world_part (its joint target as the
     trajectory generator solves it, ``joint_path.holder_joint_target``; no solution: False)."""
-    from cleaning_cell.core.joint_path import holder_joint_target  # noqa: PLC0415
+    from cleaning_cell.core.paths.joint_path import holder_joint_target  # noqa: PLC0415
 
     grasp = np.asarray(T_flange_part, dtype=np.float64)
     cache: dict = {}
@@ -593,8 +593,8 @@ class SetupPlanner:
                     settings: PlannerSettings | None = None) -> SetupPlanner:
         """Build from planner.yaml (its ``setup_planner.ros__parameters`` section or a plain
         mapping with space/sampling/search/cost) and cell.yaml (robots, tool, grasp)."""
-        from cleaning_cell.core.reachability import reachability_from_config  # noqa: PLC0415
-        from cleaning_cell.core.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: PLC0415
+        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
 
         space = setup_space_from_config(planner)
         settings = settings or settings_from_config(planner)

@@ -24,11 +24,12 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.core.ik import IkResult, solve_pose_ik
-from cleaning_cell.core.reachability import Reachability, make_reachability, margin_limits
-from cleaning_cell.core.robots import RobotModel
-from cleaning_cell.core.tool_path import smooth_normals
-from cleaning_cell.core.transforms import invert
+from cleaning_cell.core.geometry.transforms import invert
+from cleaning_cell.core.kinematics.ik import IkResult, solve_pose_ik
+from cleaning_cell.core.kinematics.reachability import Reachability, margin_limits
+from cleaning_cell.core.kinematics.registry import make_reachability
+from cleaning_cell.core.kinematics.robots import RobotModel
+from cleaning_cell.core.paths.tool_path import smooth_normals
 
 #: rad, the default joint-limit margin of path IK (config: cell.yaml
 #: ``reachability.joint_margin_deg``).
@@ -381,8 +382,8 @@ def holder_joint_target(holder: RobotModel, T_world_part: ArrayLike, T_flange_pa
                         q_seed: ArrayLike | None = None, rng_seed: int = 3) -> IkResult:
     """The holding arm's joint target for a setup: full-pose IK of the flange through the grasp.
 
-    Returns the IkResult of :func:`cleaning_cell.core.ik.solve_pose_ik` (``success`` False when
-    the holder cannot present the part in that pose).
+    Returns the IkResult of :func:`cleaning_cell.core.kinematics.ik.solve_pose_ik` (``success``
+    False when the holder cannot present the part in that pose).
     """
     T = holder_flange_target(T_world_part, T_flange_part, holder.T_world_base)
     return solve_pose_ik(holder, T, q_seed=q_seed if q_seed is not None else holder.home,

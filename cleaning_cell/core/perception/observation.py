@@ -12,26 +12,30 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.camera_model import CameraModel, camera_from_config
-from cleaning_cell.core.cleaning_performance import (
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.transforms import apply, make_transform
+from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.perception.camera_model import CameraModel, camera_from_config
+from cleaning_cell.core.perception.cleaning_performance import (
     CleaningPerformance,
     cleaning_performance,
     stain_image_from_triangles,
     stained_area,
 )
-from cleaning_cell.core.files import atomic_write
-from cleaning_cell.core.localisation import (
+from cleaning_cell.core.perception.localisation import (
     LocalisationParams,
     LocalisationResult,
     arm_capsules,
     localise,
     part_model,
 )
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.robots import RobotModel, load_robot
-from cleaning_cell.core.stain_segmentation import Segmentation, SegmentationParams
-from cleaning_cell.core.transforms import apply, make_transform
-from cleaning_cell.core.triangle_passes import FrameStain, VisibilityParams, stain_from_frame
+from cleaning_cell.core.perception.stain_segmentation import Segmentation, SegmentationParams
+from cleaning_cell.core.perception.triangle_passes import (
+    FrameStain,
+    VisibilityParams,
+    stain_from_frame,
+)
+from cleaning_cell.files import atomic_write
 
 STATE_SCHEMA = 'cleaning_cell/observer_state'
 STATE_VERSION = 1

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError, load_config
-from cleaning_cell.core.transforms import invert
+from cleaning_cell.core.geometry.transforms import invert
 
 Mat4 = NDArray[np.float64]
 

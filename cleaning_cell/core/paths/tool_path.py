@@ -17,8 +17,8 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from cleaning_cell.core.mesh import PartMesh
-from cleaning_cell.core.raster import RasterLine
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.paths.raster import RasterLine
 
 # --------------------------------------------------------------------------- the surface
 

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.transforms import make_transform
+from cleaning_cell.core.geometry.transforms import make_transform
 
 TRANSLATION_AXES = ('x', 'y', 'z')
 ROTATION_AXES = ('alpha', 'beta', 'gamma')     # about z, y, x (applied in that order)

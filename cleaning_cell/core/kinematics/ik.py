@@ -12,7 +12,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from cleaning_cell.core.robots import RobotModel
+from cleaning_cell.core.kinematics.robots import RobotModel
 
 #: Weight of the tilt / orientation residual (metres per radian) against position error.
 ANGLE_WEIGHT = 0.2

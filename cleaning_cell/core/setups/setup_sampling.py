@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.core.setup_space import SetupSpace
+from cleaning_cell.core.setups.setup_space import SetupSpace
 
 ReachFn = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
 

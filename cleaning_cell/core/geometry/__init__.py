@@ -1,0 +1,1 @@
+"""Part geometry (§III): meshes, test surfaces, transforms, stains, part loading."""

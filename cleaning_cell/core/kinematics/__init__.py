@@ -1,0 +1,1 @@
+"""Robots and reachability (§IV): models, tool IK, reach tests, which serves which."""

@@ -1,0 +1,1 @@
+"""Passes and paths (§VI, §VIII): pass sets, raster, joint paths, oscillation."""

@@ -1,0 +1,1 @@
+"""Perception (§VII): camera, localisation, stain segmentation, passes, C_p."""

@@ -1,0 +1,1 @@
+"""Setup planning (§IV-V): setup space, sampling, cost model, B&B search, MILP."""
