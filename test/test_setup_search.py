@@ -173,7 +173,7 @@ def test_incumbents_and_lagrangian_bound_keep_the_search_exact():
             continue
         s = _Search(pb, 10.0, True, True, True, 'strong', 'element', None)
         s.set_multipliers(math.inf)
-        assert s.u is not None and (s.u >= 0).all()
+        assert s.bounds.multipliers is not None and (s.bounds.multipliers >= 0).all()
         assert s.lower_bound() <= want + 1e-9                    # admissible at the root
         # a bad start (every option: poses repeated) is repaired or ignored, never trusted
         r = branch_and_bound(pb, 10.0, incumbent=list(range(pb.n_options)))

@@ -40,9 +40,21 @@ def planar_pose(x: float, y: float, alpha: float, z: float = 0.0) -> Mat4:
     return make_transform((x, y, z), (0.0, 0.0, alpha))
 
 
-def invert(T: ArrayLike) -> Mat4:
-    """Inverse of a rigid (4, 4) transform."""
+def _transform(T: ArrayLike, name: str = 'T') -> Mat4:
+    """``T`` as a float (4, 4) array; ValueError naming its shape otherwise."""
     T = np.asarray(T, float)
+    if T.shape != (4, 4):
+        raise ValueError(f'{name} must be a (4, 4) transform, got shape {T.shape}')
+    return T
+
+
+def invert(T: ArrayLike) -> Mat4:
+    """Inverse of a rigid (4, 4) transform.
+
+    Raises:
+        ValueError: ``T`` is not (4, 4) (the message gives its shape).
+    """
+    T = _transform(T)
     out = np.eye(4)
     out[:3, :3] = T[:3, :3].T
     out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
@@ -50,9 +62,18 @@ def invert(T: ArrayLike) -> Mat4:
 
 
 def apply(T: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
-    """Transform points (N, 3) by a (4, 4) transform; returns (N, 3)."""
-    T = np.asarray(T, float)
+    """Transform points (N, 3), metres, by a (4, 4) transform; returns (N, 3).
+
+    A single point is (1, 3) (``p[None]``), not (3,): a (3,) array would broadcast as a row and
+    a (3, N) array would be taken for points, so both are refused.
+
+    Raises:
+        ValueError: ``T`` is not (4, 4) or ``points`` not (N, 3) (the message gives the shape).
+    """
+    T = _transform(T)
     P = np.asarray(points, float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f'points must have shape (N, 3), got {P.shape}')
     return P @ T[:3, :3].T + T[:3, 3]
 
 

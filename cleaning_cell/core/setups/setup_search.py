@@ -24,6 +24,13 @@ Beyond the paper (both switchable, both exact):
   the options of earlier siblings from later siblings' subtrees, so each set of options is
   visited once instead of once per ordering. The paper (``branching='all'``) branches on every
   setup that reaches a remaining patch.
+
+The code, by part: ``_Incidence`` (the problem's fixed arrays: which option covers which
+element, poses, costs), ``_Remaining`` (a node's state: what is left to clean, which options are
+open; taken and undone along the depth-first path), ``_LowerBounds`` (the pruning bounds, step
+4), ``_GreedyCover`` (the primal heuristic: first incumbents), and ``_Search`` (the incumbent,
+the branching of step 5 and the recursion of Alg. 2, ``add_setup``). :func:`branch_and_bound`
+runs one search; :func:`row_generation` solves growing restrictions of a problem with it.
 """
 from __future__ import annotations
 
@@ -31,6 +38,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -101,253 +109,419 @@ def relative_gap(cost: float, lower_bound: float) -> float:
     return float(min(1.0, max(0.0, (cost - lower_bound) / cost)))
 
 
-class _Search:
-    """State of one search. Two element sets: all elements (area, contact, cleaning rates) and
-    the required ones (feasibility, branching, bounds); covering the required covers all."""
+# --------------------------------------------------------------------------- the search's parts
+#
+# Sizes: V options, E elements, R required elements (a subset of the E), P poses. A plan takes
+# options of distinct poses covering every required element; its cost (s) is the sum of the
+# option costs plus the contact time of all elements (the same for every complete plan).
 
-    def __init__(self, pb: CoverProblem, time_limit: float, guiding: bool, pruning: bool,
-                 forced_move: bool, bound: str, branching: str, max_expansions: int | None,
-                 cutoff: float = math.inf):
-        self.pb = pb
-        self.guiding, self.pruning, self.forced = guiding, pruning, forced_move
-        self.bound, self.branching = bound, branching
-        self.max_expansions = max_expansions
-        self.t0 = time.perf_counter()
-        self.deadline = self.t0 + time_limit
-        V, E = pb.option_cover.shape
-        R = np.flatnonzero(pb.required)
-        self.cover = pb.option_cover                                # (V, E)
-        self.coverT = np.ascontiguousarray(pb.option_cover.T)       # (E, V)
-        self.rcover = np.ascontiguousarray(pb.option_cover[:, R])   # (V, R)
-        self.rcoverT = np.ascontiguousarray(self.rcover.T)          # (R, V)
-        # sparse option -> elements, for the remaining totals of options
-        self.sp_all = sp.csr_matrix(pb.option_cover, dtype=np.float64)     # (V, E)
-        self.sp_req = sp.csr_matrix(self.rcover, dtype=np.float64)         # (V, R)
-        self.cost = pb.option_cost
-        self.area = pb.element_area
-        self.contact = pb.element_contact
-        # options of each pose, and the required elements each pose reaches
+class _Incidence:
+    """The fixed data of one problem, in the layouts the search reads: which option covers
+    which (required) element, dense and sparse, the options of each pose, and costs."""
+
+    def __init__(self, pb: CoverProblem):
+        n_options = pb.option_cover.shape[0]
+        required = np.flatnonzero(pb.required)
+        self.n_options, self.n_required = n_options, int(required.size)
+        self.option_cost = pb.option_cost                                   # (V,) s
+        self.element_area = pb.element_area                                 # (E,) m^2
+        self.element_contact = pb.element_contact                           # (E,) s
+        self.covers = pb.option_cover                                       # (V, E) bool
+        self.covers_required = np.ascontiguousarray(pb.option_cover[:, required])  # (V, R)
+        self.required_covered_by = np.ascontiguousarray(self.covers_required.T)    # (R, V)
+        self.covers_sparse = sp.csr_matrix(pb.option_cover, dtype=np.float64)      # (V, E)
+        self.covers_required_sparse = sp.csr_matrix(self.covers_required,
+                                                    dtype=np.float64)              # (V, R)
+        self.required_covered_by_sparse = sp.csr_matrix(self.required_covered_by,
+                                                        dtype=np.float64)          # (R, V)
+        # poses: pose_of[v] in 0..P-1; the options of each pose; the required elements a pose
+        # reaches with any of its options
         poses = np.unique(pb.option_pose)
-        self.pose_of = np.searchsorted(poses, pb.option_pose)
-        self.pose_options = [np.flatnonzero(self.pose_of == p) for p in range(poses.size)]
-        self.pose_cover = (np.array([self.rcover[o].any(axis=0) for o in self.pose_options])
-                           if self.pose_options else np.zeros((0, R.size), dtype=bool))
-        # state over all elements
-        self.Pa = np.ones(E, dtype=bool)
-        self.contact_rem = float(self.contact.sum())
-        # state over required elements
-        self.Pr = np.ones(R.size, dtype=bool)
-        self.n_rem = int(R.size)
-        self.counts = self.rcover.sum(axis=0).astype(np.int64)      # options left per element
-        self.pcounts = self.pose_cover.sum(axis=0).astype(np.int64)  # poses left per element
-        self.avail = np.ones(V, dtype=bool)
-        # strong bound: required elements in greedy order (fewest options first, dearest
-        # first), the options covering each and the cheapest of them
-        self.min_cost = np.array([self.cost[self.rcoverT[e]].min() for e in range(R.size)]) \
-            if V else np.zeros(R.size)
-        self.ind_order = np.lexsort((-self.min_cost, self.counts)) if R.size \
-            else np.zeros(0, np.int64)
-        self.elem_opts = [np.flatnonzero(self.rcoverT[e]) for e in range(R.size)]
-        # Lagrangian bound (bound='strong'): options grouped by pose, multipliers set at the
-        # root by subgradient ascent (:meth:`set_multipliers`); costs' common step for rounding
-        self.pose_perm = np.argsort(self.pose_of, kind='stable')
-        ps = self.pose_of[self.pose_perm]
-        self.pose_starts = np.flatnonzero(np.r_[True, ps[1:] != ps[:-1]]) if V \
-            else np.zeros(0, np.int64)
-        self.spT_req = sp.csr_matrix(self.rcoverT, dtype=np.float64)         # (R, V)
-        self.u: np.ndarray | None = None
-        self.step = _cost_step(self.cost)
-        self.rc = np.zeros(V)
-        self.lag = -math.inf
-        self.floor = -math.inf         # a known lower bound of the option costs of any plan
-        self.best_cost = cutoff        # only plans cheaper than the cutoff are wanted
-        self.cutoff = cutoff
-        self.best: list[int] = []
-        self.found = False
-        self.curr: list[int] = []
-        self.n_exp = 0
-        self.n_exp_best = 0
-        self.t_best = 0.0
+        self.pose_of = np.searchsorted(poses, pb.option_pose)                      # (V,)
+        self.options_of_pose = [np.flatnonzero(self.pose_of == p) for p in range(poses.size)]
+        self.pose_covers_required = (                                              # (P, R)
+            np.array([self.covers_required[o].any(axis=0) for o in self.options_of_pose])
+            if self.options_of_pose else np.zeros((0, required.size), dtype=bool))
+        # the options sorted by pose (stable) and where each pose's run starts in that order:
+        # per-pose minima by np.minimum.reduceat
+        self.options_by_pose = np.argsort(self.pose_of, kind='stable')            # (V,)
+        sorted_poses = self.pose_of[self.options_by_pose]
+        self.pose_run_starts = (np.flatnonzero(np.r_[True, sorted_poses[1:] != sorted_poses[:-1]])
+                                if n_options else np.zeros(0, np.int64))           # (P,)
+        self.options_of_required = [np.flatnonzero(self.required_covered_by[e])
+                                    for e in range(required.size)]                 # R x (k,)
+        self.cost_step = _cost_step(self.option_cost)       # s, 0: the costs share no step
 
-    # ----------------------------------------------------------------- bounds
-    def lower_bound(self) -> float:
-        """Lower bound on the cost still to pay to clean what remains with the options left."""
-        if self.n_rem == 0:
+    def per_pose_min(self, values: np.ndarray) -> np.ndarray:
+        """(P,) the least of ``values`` (V,) over each pose's options, in pose_run order."""
+        return np.minimum.reduceat(values[self.options_by_pose], self.pose_run_starts)
+
+
+class _Step(NamedTuple):
+    """What taking one option changed (undone in reverse)."""
+
+    cleaned: np.ndarray            # elements it covered first (indices into E)
+    cleaned_required: np.ndarray   # required elements it covered first (indices into R)
+    contact: float                 # s, contact time of ``cleaned``
+    dropped: np.ndarray            # options it made unavailable (its pose's options)
+
+
+class _Remaining:
+    """The state of a search node: what is still to clean and which options are still open.
+
+    Attributes:
+        left: (E,) bool, element not covered yet; required_left: (R,) bool, the same for the
+            required elements; n_required_left: their count.
+        contact_left: s, contact time of the elements ``left``.
+        available: (V,) bool, option still selectable (its pose unused, not excluded).
+        options_left: (R,) int, available options covering each required element.
+        poses_left: (R,) int, unused poses reaching each required element (maintained by the
+            paper's branching only: the forced move).
+    """
+
+    def __init__(self, inc: _Incidence):
+        self.inc = inc
+        self.left = np.ones(inc.covers.shape[1], dtype=bool)
+        self.contact_left = float(inc.element_contact.sum())
+        self.required_left = np.ones(inc.n_required, dtype=bool)
+        self.n_required_left = inc.n_required
+        self.available = np.ones(inc.n_options, dtype=bool)
+        self.options_left = inc.covers_required.sum(axis=0).astype(np.int64)
+        self.poses_left = inc.pose_covers_required.sum(axis=0).astype(np.int64)
+
+    def take(self, option: int, drop: np.ndarray) -> _Step:
+        """Cover what ``option`` covers and make the options ``drop`` unavailable."""
+        inc = self.inc
+        cleaned = np.flatnonzero(inc.covers[option] & self.left)
+        self.left[cleaned] = False
+        contact = float(inc.element_contact[cleaned].sum())
+        self.contact_left -= contact
+        cleaned_required = np.flatnonzero(inc.covers_required[option] & self.required_left)
+        self.required_left[cleaned_required] = False
+        self.n_required_left -= cleaned_required.size
+        drop = drop[self.available[drop]]
+        self.exclude(drop)
+        return _Step(cleaned, cleaned_required, contact, drop)
+
+    def undo(self, step: _Step) -> None:
+        """Reverse :meth:`take`."""
+        self.include(step.dropped)
+        self.left[step.cleaned] = True
+        self.contact_left += step.contact
+        self.required_left[step.cleaned_required] = True
+        self.n_required_left += step.cleaned_required.size
+
+    def exclude(self, options: np.ndarray) -> None:
+        """Make available ``options`` unavailable."""
+        if options.size:
+            self.available[options] = False
+            self.options_left -= self.inc.covers_required[options].sum(axis=0)
+
+    def include(self, options: np.ndarray) -> None:
+        """Reverse :meth:`exclude`."""
+        if options.size:
+            self.available[options] = True
+            self.options_left += self.inc.covers_required[options].sum(axis=0)
+
+    def gain(self, options: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(area m^2, contact s), each (len(options),): what each option would clean of what
+        is left."""
+        inc = self.inc
+        d = inc.covers_sparse[options] @ np.stack([inc.element_area * self.left,
+                                                   inc.element_contact * self.left], axis=1)
+        return d[:, 0], d[:, 1]
+
+    def touching(self) -> np.ndarray:
+        """(V,) bool: options covering some element left."""
+        return (self.inc.covers_sparse @ self.left.astype(np.float64)) > 0.5
+
+
+class _LowerBounds:
+    """Lower bounds (s) on the cost still to pay at a node (the pruning heuristic, step 4).
+
+    ``'paper'``: the cheapest option cost plus the contact it would clean. ``'strong'``: the
+    contact time left plus the largest of the counting, dual-ascent and (after
+    :meth:`set_multipliers`) Lagrangian bounds of the option costs, rounded up to the costs'
+    common step (module docstring).
+
+    Attributes:
+        multipliers: (R,) Lagrange multipliers u >= 0 (s per element) set at the root, or None.
+        reduced_costs: (V,) s, c_v - u(v) of the last Lagrangian bound evaluated.
+        lagrangian_value: s, that bound (option costs only).
+    """
+
+    def __init__(self, inc: _Incidence, node: _Remaining, kind: str):
+        self.inc, self.node, self.kind = inc, node, kind
+        # the dual ascent raises the required elements in this order: fewest options first,
+        # then dearest cheapest option first
+        self.cheapest_option = (np.array([inc.option_cost[inc.required_covered_by[e]].min()
+                                          for e in range(inc.n_required)])
+                                if inc.n_options else np.zeros(inc.n_required))   # (R,) s
+        self.dual_order = (np.lexsort((-self.cheapest_option, node.options_left))
+                           if inc.n_required else np.zeros(0, np.int64))        # (R,)
+        self.multipliers: np.ndarray | None = None
+        self.reduced_costs = np.zeros(inc.n_options)
+        self.lagrangian_value = -math.inf
+
+    def cost_to_go(self, kind: str | None = None) -> float:
+        """s, a lower bound on the cost still to pay to clean what is left with the available
+        options (inf: it cannot be cleaned); ``kind`` defaults to this search's bound."""
+        node = self.node
+        if node.n_required_left == 0:
             return 0.0
-        if self.bound == 'paper':
-            live = np.flatnonzero(self.avail & self.touches_all())
-            if not live.size:
-                return math.inf
-            _, rc = self.remaining(live)
-            return float((self.cost[live] + rc).min())
-        rn = np.rint(self.sp_req @ self.Pr.astype(np.float64)).astype(np.int64)
-        live = self.avail & (rn > 0)
+        if (kind or self.kind) == 'paper':
+            return self._paper()
+        # required elements left each option covers
+        n_new = np.rint(self.inc.covers_required_sparse
+                        @ node.required_left.astype(np.float64)).astype(np.int64)    # (V,)
+        live = node.available & (n_new > 0)
         if not live.any():
             return math.inf
-        # counting bound
-        most = int(rn[live].max())
-        k = -(-self.n_rem // most)
-        costs = self.cost[live]
+        lb_count = self._counting(n_new, live)
+        if not math.isfinite(lb_count):
+            return math.inf
+        lb_dual = self._dual_ascent()
+        if not math.isfinite(lb_dual):
+            return math.inf
+        lb = max(lb_count, lb_dual)
+        if self.multipliers is not None:
+            self.lagrangian_value, self.reduced_costs = self.lagrangian(
+                self.multipliers * node.required_left)
+            lb = max(lb, self.lagrangian_value)
+        return node.contact_left + self.round_up(lb)
+
+    def _paper(self) -> float:
+        """The paper's bound: the least option cost plus the contact it would clean, over the
+        available options touching what is left (one more setup at least)."""
+        live = np.flatnonzero(self.node.available & self.node.touching())
+        if not live.size:
+            return math.inf
+        _, contact = self.node.gain(live)
+        return float((self.inc.option_cost[live] + contact).min())
+
+    def _counting(self, n_new: np.ndarray, live: np.ndarray) -> float:
+        """At least ceil(required left / most any live option covers) options, so at least
+        the sum of that many cheapest live option costs (inf: not that many)."""
+        most = int(n_new[live].max())
+        k = -(-self.node.n_required_left // most)
+        costs = self.inc.option_cost[live]
         if k > costs.size:
             return math.inf
-        lb_count = float(np.partition(costs, k - 1)[:k].sum())
-        # dual-ascent bound: a feasible solution y of the LP dual (max sum y_e subject to
-        # sum_{e in v} y_e <= c_v for every available option v), raised greedily
-        slack = np.where(self.avail, self.cost, np.inf)
-        lb_dual = 0.0
-        for e in self.ind_order[self.Pr[self.ind_order]].tolist():
-            opts = self.elem_opts[e]
+        return float(np.partition(costs, k - 1)[:k].sum())
+
+    def _dual_ascent(self) -> float:
+        """A feasible solution y of the LP dual of covering what is left (max sum y_e subject
+        to sum_{e in v} y_e <= c_v for every available option v), raised greedily element by
+        element in ``dual_order``; its value sum y_e (inf: an element has no option left)."""
+        node, inc = self.node, self.inc
+        slack = np.where(node.available, inc.option_cost, np.inf)
+        total = 0.0
+        for e in self.dual_order[node.required_left[self.dual_order]].tolist():
+            opts = inc.options_of_required[e]
             y = slack[opts].min()
             if not np.isfinite(y):
                 return math.inf
             if y > 0.0:
                 slack[opts] -= y
-                lb_dual += y
-        lb = max(lb_count, lb_dual)
-        if self.u is not None:
-            lag, self.rc = self.lagrangian(self.u * self.Pr)
-            self.lag = lag
-            lb = max(lb, lag)
-        return self.contact_rem + self.round_up(lb)
+                total += y
+        return total
+
+    def lagrangian(self, u: np.ndarray) -> tuple[float, np.ndarray]:
+        """(L(u) s, reduced costs (V,) s): the Lagrangian bound of covering what is left with
+        multipliers ``u`` (R,) >= 0 on the required elements (0 on covered ones), each pose at
+        most once: sum u_e + sum over poses of min(0, least reduced cost c_v - u(v) of its
+        available options). A lower bound for any such ``u``."""
+        reduced = self.inc.option_cost - self.inc.covers_required_sparse @ u
+        negative = np.where(self.node.available, np.minimum(reduced, 0.0), 0.0)
+        if not negative.size:
+            return float(u.sum()), reduced
+        return float(u.sum() + self.inc.per_pose_min(negative).sum()), reduced
 
     def reduced_cost_bounds(self, cands: np.ndarray) -> np.ndarray:
-        """(len(cands),) lower bounds of the option costs still to pay by a completion taking
-        each candidate: the Lagrangian bound of the last :meth:`lower_bound` with that option
+        """(len(cands),) s: lower bounds of the option costs still to pay by a completion taking
+        each candidate: the Lagrangian bound of the last :meth:`cost_to_go` with that option
         forced in (its reduced cost in place of its pose's term)."""
-        rc = self.rc
-        neg = np.where(self.avail, np.minimum(rc, 0.0), 0.0)
-        mins = np.minimum.reduceat(neg[self.pose_perm], self.pose_starts)
-        pose_min = np.empty_like(mins)
-        pose_min[self.pose_of[self.pose_perm[self.pose_starts]]] = mins
-        return self.lag - pose_min[self.pose_of[cands]] + rc[cands]
+        inc = self.inc
+        reduced = self.reduced_costs
+        negative = np.where(self.node.available, np.minimum(reduced, 0.0), 0.0)
+        run_min = inc.per_pose_min(negative)
+        pose_min = np.empty_like(run_min)
+        pose_min[inc.pose_of[inc.options_by_pose[inc.pose_run_starts]]] = run_min
+        return self.lagrangian_value - pose_min[inc.pose_of[cands]] + reduced[cands]
 
     def round_up(self, lb: float) -> float:
         """``lb`` raised to the next multiple of the common step of the option costs (a sum of
         option costs is such a multiple)."""
-        if self.step > 0.0 and math.isfinite(lb):
-            return self.step * math.ceil(lb / self.step - 1e-6)
+        step = self.inc.cost_step
+        if step > 0.0 and math.isfinite(lb):
+            return step * math.ceil(lb / step - 1e-6)
         return lb
 
-    def lagrangian(self, u: np.ndarray) -> tuple[float, np.ndarray]:
-        """(L(u), reduced costs): the Lagrangian bound of the remaining covering problem with
-        multipliers ``u`` >= 0 on the required elements (0 on covered ones), each pose at most
-        once: sum u_e + sum over poses of min(0, least reduced cost c_v - u(v) of its
-        available options). A lower bound for any such ``u``."""
-        rc = self.cost - self.sp_req @ u
-        neg = np.where(self.avail, np.minimum(rc, 0.0), 0.0)
-        if not neg.size:
-            return float(u.sum()), rc
-        mins = np.minimum.reduceat(neg[self.pose_perm], self.pose_starts)
-        return float(u.sum() + mins.sum()), rc
+    def set_multipliers(self, upper_bound: float,
+                        on_better: Callable[[np.ndarray], tuple[float | None, bool]],
+                        iters: int = 2000, patience: int = 50, step0: float = 2.0) -> float:
+        """Subgradient ascent on L(u) at the root; keeps the best multipliers for the node
+        bounds and returns the best L(u) (s).
 
-    def set_multipliers(self, ub: float, iters: int = 2000, patience: int = 50,
-                        lam0: float = 2.0) -> float:
-        """Subgradient ascent on L(u) at the root (``ub``: an upper bound of the fixed cost);
-        keeps the best multipliers for the node bounds. Each improvement of L(u) also offers
-        the greedy plan weighting elements by u (a Lagrangian primal heuristic) as incumbent.
-        Returns the best L(u)."""
-        V, R = self.rcover.shape
-        if not (V and R):
+        ``upper_bound``: s, the option costs of a known plan (inf: none). Every 10th iteration
+        or later that improves L(u), ``on_better(u)`` (the primal heuristic) may find a plan:
+        it returns (the new plan's option costs or None, whether the search can stop).
+        """
+        inc = self.inc
+        if not (inc.n_options and inc.n_required):
             return 0.0
-        width = np.maximum(self.rcover.sum(axis=1), 1)
-        u = np.array([(self.cost[o] / width[o]).min() for o in self.elem_opts])
-        best_l, best_u = -math.inf, u.copy()
-        lam, stall, tried = lam0, 0, -10
+        width = np.maximum(inc.covers_required.sum(axis=1), 1)      # (V,) elements per option
+        u = np.array([(inc.option_cost[o] / width[o]).min() for o in inc.options_of_required])
+        best_value, best_u = -math.inf, u.copy()
+        step, stall, last_offer = step0, 0, -10
         for it in range(iters):
-            lval, rc = self.lagrangian(u)
-            if lval > best_l + 1e-9:
-                best_l, best_u, stall = lval, u.copy(), 0
-                if it >= tried + 10 and self.offer(self.greedy_plan(u)):
-                    ub = min(ub, self.best_cost - self.pb.contact_total)
-                    if self.at_floor():
-                        break
-                tried = it if it >= tried + 10 else tried
+            value, reduced = self.lagrangian(u)
+            if value > best_value + 1e-9:
+                best_value, best_u, stall = value, u.copy(), 0
+                if it >= last_offer + 10:
+                    last_offer = it
+                    new_bound, stop = on_better(u)
+                    if new_bound is not None:
+                        upper_bound = min(upper_bound, new_bound)
+                        if stop:
+                            break
             else:
                 stall += 1
                 if stall >= patience:
-                    lam, stall = lam / 2.0, 0
-                    if lam < 1e-4:
+                    step, stall = step / 2.0, 0
+                    if step < 1e-4:
                         break
-            if math.isfinite(ub) and self.round_up(best_l) >= ub - 1e-9:
+            if math.isfinite(upper_bound) and self.round_up(best_value) >= upper_bound - 1e-9:
                 break
             # x(u): in each pose the option of least negative reduced cost
-            rcp = np.where(self.avail, rc, np.inf)[self.pose_perm]
-            mins = np.minimum.reduceat(rcp, self.pose_starts)
-            sizes = np.diff(np.r_[self.pose_starts, rcp.size])
-            pick = (rcp <= np.repeat(mins, sizes)) & (rcp < 0.0)
-            x = np.zeros(V)
-            x[self.pose_perm[pick]] = 1.0
-            g = 1.0 - self.spT_req @ x
-            g[(u <= 0.0) & (g < 0.0)] = 0.0
-            norm = float(g @ g)
+            by_pose = np.where(self.node.available, reduced, np.inf)[inc.options_by_pose]
+            run_min = np.minimum.reduceat(by_pose, inc.pose_run_starts)
+            run_len = np.diff(np.r_[inc.pose_run_starts, by_pose.size])
+            pick = (by_pose <= np.repeat(run_min, run_len)) & (by_pose < 0.0)
+            x = np.zeros(inc.n_options)
+            x[inc.options_by_pose[pick]] = 1.0
+            subgradient = 1.0 - inc.required_covered_by_sparse @ x            # (R,)
+            subgradient[(u <= 0.0) & (subgradient < 0.0)] = 0.0
+            norm = float(subgradient @ subgradient)
             if norm == 0.0:
                 break
-            target = ub if math.isfinite(ub) else 1.05 * abs(best_l) + 1.0
-            u = np.maximum(0.0, u + lam * max(target - lval, 1e-6 * abs(target)) / norm * g)
-        self.u = best_u
-        return best_l
+            target = upper_bound if math.isfinite(upper_bound) else 1.05 * abs(best_value) + 1.0
+            u = np.maximum(0.0, u + step * max(target - value, 1e-6 * abs(target)) / norm
+                           * subgradient)
+        self.multipliers = best_u
+        return best_value
 
-    def remaining(self, opts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(area m^2, contact s) each option in ``opts`` would clean of what remains."""
-        d = self.sp_all[opts] @ np.stack([self.area * self.Pa, self.contact * self.Pa], axis=1)
-        return d[:, 0], d[:, 1]
 
-    def touches_all(self) -> np.ndarray:
-        """(V,) bool: options reaching some remaining element."""
-        return (self.sp_all @ self.Pa.astype(np.float64)) > 0.5
+class _GreedyCover:
+    """The primal heuristic: complete plans by greedy covering, for a first incumbent."""
 
-    # ----------------------------------------------------------------- plans
+    def __init__(self, inc: _Incidence):
+        self.inc = inc
+
     def is_plan(self, options: list[int]) -> bool:
         """``options`` cover every required element, each pose at most once."""
+        inc = self.inc
         if not options:
-            return self.rcover.shape[1] == 0
+            return inc.n_required == 0
         opts = np.asarray(options, dtype=np.int64)
-        return bool(self.rcover[opts].any(axis=0).all()
-                    and np.unique(self.pose_of[opts]).size == opts.size)
+        return bool(inc.covers_required[opts].any(axis=0).all()
+                    and np.unique(inc.pose_of[opts]).size == opts.size)
 
-    def greedy_plan(self, weight: np.ndarray | None = None,
-                    start: list[int] | None = None) -> list[int]:
-        """A plan by greedy covering (most ``weight`` of new required elements per cost,
-        default weight 1; a pose once) from the options ``start``, its redundant options
-        dropped dearest first ([] if stuck)."""
-        V, R = self.rcover.shape
-        w = np.ones(R) if weight is None else np.maximum(weight, 1e-9)
-        left = np.ones(R, dtype=bool)
-        free = np.ones(V, dtype=bool)
+    def plan(self, weight: np.ndarray | None = None,
+             start: list[int] | None = None) -> list[int]:
+        """A plan by greedy covering (most ``weight`` (R,) of new required elements per second
+        of option cost, default weight 1; a pose once) from the options ``start``, its
+        redundant options dropped dearest first ([] if stuck)."""
+        inc = self.inc
+        w = np.ones(inc.n_required) if weight is None else np.maximum(weight, 1e-9)
+        left = np.ones(inc.n_required, dtype=bool)
+        free = np.ones(inc.n_options, dtype=bool)
         chosen: list[int] = []
         for v in start or []:              # a partial plan to complete (poses kept distinct)
-            if 0 <= v < V and free[v]:
+            if 0 <= v < inc.n_options and free[v]:
                 chosen.append(int(v))
-                left &= ~self.rcover[v]
-                free[self.pose_options[self.pose_of[v]]] = False
+                left &= ~inc.covers_required[v]
+                free[inc.options_of_pose[inc.pose_of[v]]] = False
         while left.any():
-            gain = self.sp_req @ (left * w)
-            score = np.where(free & (gain > 0.0), gain / np.maximum(self.cost, 1e-9), -1.0)
+            gain = inc.covers_required_sparse @ (left * w)
+            score = np.where(free & (gain > 0.0), gain / np.maximum(inc.option_cost, 1e-9), -1.0)
             v = int(np.argmax(score))
             if score[v] < 0:
                 return []
             chosen.append(v)
-            left &= ~self.rcover[v]
-            free[self.pose_options[self.pose_of[v]]] = False
-        return self._prune_redundant(chosen)
+            left &= ~inc.covers_required[v]
+            free[inc.options_of_pose[inc.pose_of[v]]] = False
+        return self._drop_redundant(chosen)
 
-    def _prune_redundant(self, chosen: list[int]) -> list[int]:
-        for v in sorted(chosen, key=lambda w: -self.cost[w]):
+    def _drop_redundant(self, chosen: list[int]) -> list[int]:
+        """``chosen`` without the options the others cover for, tried dearest first."""
+        for v in sorted(chosen, key=lambda w: -self.inc.option_cost[w]):
             rest = [w for w in chosen if w != v]
-            if rest and self.rcover[rest].any(axis=0).all():
+            if rest and self.inc.covers_required[rest].any(axis=0).all():
                 chosen = rest
         return chosen
 
+
+class _Search:
+    """One depth-first branch-and-bound search (Alg. 2) over a CoverProblem: the node state
+    (:class:`_Remaining`), its lower bounds (:class:`_LowerBounds`), the greedy primal
+    heuristic (:class:`_GreedyCover`), the incumbent, and the branching of :meth:`add_setup`.
+
+    Two element sets: all elements (area, contact, cleaning rates) and the required ones
+    (feasibility, branching, bounds); covering the required covers all. Costs are in s.
+    """
+
+    def __init__(self, pb: CoverProblem, time_limit: float, guiding: bool, pruning: bool,
+                 forced_move: bool, bound: str, branching: str, max_expansions: int | None,
+                 cutoff: float = math.inf):
+        self.pb = pb
+        self.guiding, self.pruning, self.forced_move = guiding, pruning, forced_move
+        self.branching = branching
+        self.max_expansions = max_expansions
+        self.t0 = time.perf_counter()
+        self.deadline = self.t0 + time_limit
+        self.inc = _Incidence(pb)
+        self.node = _Remaining(self.inc)
+        self.bounds = _LowerBounds(self.inc, self.node, bound)
+        self.greedy = _GreedyCover(self.inc)
+        # the incumbent
+        self.option_cost_floor = -math.inf  # s, known lower bound of any plan's option costs
+        self.cutoff = cutoff                # s, only plans cheaper than this are wanted
+        self.best_cost = cutoff             # s, of the incumbent (the cutoff until one)
+        self.best: list[int] = []
+        self.found = False
+        self.t_best = 0.0                   # s from the start to the incumbent
+        # the current branch and the counts
+        self.path: list[int] = []           # options taken from the root to this node
+        self.n_expansions = 0
+        self.n_expansions_to_best = 0
+
+    # ----------------------------------------------------------------- bounds and incumbent
+    def lower_bound(self) -> float:
+        """s, :meth:`_LowerBounds.cost_to_go` of the current node."""
+        return self.bounds.cost_to_go()
+
+    def set_multipliers(self, upper_bound: float) -> float:
+        """The Lagrangian multipliers at the root (:meth:`_LowerBounds.set_multipliers`), each
+        better L(u) offering the greedy plan weighted by u as incumbent; returns the best L(u)."""
+        def on_better(u: np.ndarray) -> tuple[float | None, bool]:
+            if not self.offer(self.greedy.plan(u)):
+                return None, False
+            return self.best_cost - self.pb.contact_total, self.at_floor()
+        return self.bounds.set_multipliers(upper_bound, on_better)
+
     def at_floor(self) -> bool:
-        """The best plan's option costs reach the known lower bound ``floor``: it is optimal."""
+        """The incumbent's option costs reach the known lower bound ``option_cost_floor``: it
+        is optimal."""
         fixed = self.best_cost - self.pb.contact_total
-        return self.found and fixed <= self.floor * (1.0 + 1e-12) + 1e-9
+        return self.found and fixed <= self.option_cost_floor * (1.0 + 1e-12) + 1e-9
 
     def offer(self, options: list[int]) -> bool:
         """Take ``options`` as the incumbent if it is a plan cheaper than the best so far."""
-        if not self.is_plan(options):
+        if not self.greedy.is_plan(options):
             return False
-        c = float(self.cost[options].sum()) + self.contact_rem if options else self.contact_rem
+        contact = self.node.contact_left
+        c = float(self.inc.option_cost[options].sum()) + contact if options else contact
         if c < self.best_cost and (not math.isfinite(self.best_cost)
                                    or c < self.best_cost - 1e-9 * abs(self.best_cost)):
             self.found, self.best_cost, self.best = True, c, list(options)
@@ -355,112 +529,99 @@ class _Search:
             return True
         return False
 
-    # ----------------------------------------------------------------- moves
-    def _take(self, c: int, drop: np.ndarray) -> tuple:
-        new = np.flatnonzero(self.cover[c] & self.Pa)
-        self.Pa[new] = False
-        d_contact = float(self.contact[new].sum())
-        self.contact_rem -= d_contact
-        rnew = np.flatnonzero(self.rcover[c] & self.Pr)
-        self.Pr[rnew] = False
-        self.n_rem -= rnew.size
-        drop = drop[self.avail[drop]]
-        self._drop(drop)
-        return new, rnew, d_contact, drop
+    def _beats_best(self, cost: float) -> bool:
+        return cost < self.best_cost - 1e-9 * abs(self.best_cost)
 
-    def _undo(self, new: np.ndarray, rnew: np.ndarray, d_contact: float,
-              drop: np.ndarray) -> None:
-        self._restore(drop)
-        self.Pa[new] = True
-        self.contact_rem += d_contact
-        self.Pr[rnew] = True
-        self.n_rem += rnew.size
+    # ----------------------------------------------------------------- branching
+    def _branch_candidates(self, curr_cost: float, by_reduced_cost: bool) -> np.ndarray:
+        """The options to branch on at this node, in the order to try them ((k,) option
+        indices; empty: nothing to branch on, the node is a dead end).
 
-    def _drop(self, opts: np.ndarray) -> None:
-        if opts.size:
-            self.avail[opts] = False
-            self.counts -= self.rcover[opts].sum(axis=0)
-
-    def _restore(self, opts: np.ndarray) -> None:
-        if opts.size:
-            self.avail[opts] = True
-            self.counts += self.rcover[opts].sum(axis=0)
+        ``branching='element'``: the available options covering the required element with the
+        fewest left. ``'all'`` (the paper): every available option touching what is left, or,
+        with the forced move, the options of a required element only one pose still reaches.
+        ``by_reduced_cost``: drop options whose Lagrangian bound shows no completion through
+        them beats the incumbent. ``guiding``: best cleaning rate (area per second) first.
+        """
+        node, inc = self.node, self.inc
+        rem = np.flatnonzero(node.required_left)
+        if self.branching == 'element':
+            e = rem[int(np.argmin(node.options_left[rem]))]
+            if node.options_left[e] == 0:
+                return np.zeros(0, np.int64)
+            cands = np.flatnonzero(node.available & inc.required_covered_by[e])
+        else:
+            e = -1
+            if self.forced_move:
+                poses_left = node.poses_left[rem]
+                i = int(np.argmin(poses_left))
+                if poses_left[i] == 0:
+                    return np.zeros(0, np.int64)
+                if poses_left[i] == 1:
+                    e = rem[i]
+            if e >= 0:
+                cands = np.flatnonzero(node.available & inc.required_covered_by[e])
+            else:
+                cands = np.flatnonzero(node.available & node.touching())
+        if by_reduced_cost and cands.size:
+            lb_c = np.array([self.bounds.round_up(x)
+                             for x in self.bounds.reduced_cost_bounds(cands)])
+            cands = cands[curr_cost + node.contact_left + lb_c
+                          < self.best_cost - 1e-9 * abs(self.best_cost)]
+        if cands.size and self.guiding:
+            area, contact = node.gain(cands)
+            rate = area / np.maximum(inc.option_cost[cands] + contact, 1e-300)
+            cands = cands[np.lexsort((cands, -rate))]
+        return cands
 
     # ----------------------------------------------------------------- Alg. 2
     def add_setup(self, curr_cost: float) -> None:
-        self.n_exp += 1
+        """Expand the current node (``curr_cost``: s, paid on the path so far, contact
+        included): record a complete plan, prune by the bound, else branch and recurse."""
+        self.n_expansions += 1
         if time.perf_counter() > self.deadline:                       # step 1
             raise _SearchStoppedError('time_limit')
-        if self.max_expansions is not None and self.n_exp > self.max_expansions:
+        if self.max_expansions is not None and self.n_expansions > self.max_expansions:
             raise _SearchStoppedError('node_limit')
-        if self.n_rem == 0:                                           # steps 2-3
+        node = self.node
+        if node.n_required_left == 0:                                 # steps 2-3
             if (not self.found and not math.isfinite(self.cutoff)) \
-                    or curr_cost < self.best_cost - 1e-9 * abs(self.best_cost):
+                    or self._beats_best(curr_cost):
                 self.found = True
                 self.best_cost = curr_cost
-                self.best = list(self.curr)
-                self.n_exp_best = self.n_exp
+                self.best = list(self.path)
+                self.n_expansions_to_best = self.n_expansions
                 self.t_best = time.perf_counter() - self.t0
                 if self.at_floor():
                     raise _SearchStoppedError('optimal')
             return
-        pruned_by_rc = False
+        by_reduced_cost = False
         if self.pruning and (self.found or math.isfinite(self.cutoff)):   # step 4
             if curr_cost + self.lower_bound() >= self.best_cost - 1e-9 * abs(self.best_cost):
                 return
-            pruned_by_rc = self.u is not None and self.bound == 'strong'
-        rem = np.flatnonzero(self.Pr)                                 # step 5
-        if self.branching == 'element':
-            cnt = self.counts[rem]
-            e = rem[int(np.argmin(cnt))]
-            if self.counts[e] == 0:
-                return
-            cands = np.flatnonzero(self.avail & self.rcoverT[e])
-        else:
-            e = -1
-            if self.forced:
-                pc = self.pcounts[rem]
-                i = int(np.argmin(pc))
-                if pc[i] == 0:
-                    return
-                if pc[i] == 1:
-                    e = rem[i]
-            if e >= 0:
-                cands = np.flatnonzero(self.avail & self.rcoverT[e])
-            else:
-                cands = np.flatnonzero(self.avail & self.touches_all())
-        if pruned_by_rc and cands.size:
-            # drop the options no completion improving on the best can take
-            lb_c = np.array([self.round_up(x) for x in self.reduced_cost_bounds(cands)])
-            cands = cands[curr_cost + self.contact_rem + lb_c
-                          < self.best_cost - 1e-9 * abs(self.best_cost)]
-        if cands.size == 0:
-            return
-        if self.guiding:
-            ra, rc = self.remaining(cands)
-            rate = ra / np.maximum(self.cost[cands] + rc, 1e-300)
-            cands = cands[np.lexsort((cands, -rate))]
+            by_reduced_cost = self.bounds.multipliers is not None \
+                and self.bounds.kind == 'strong'
+        cands = self._branch_candidates(curr_cost, by_reduced_cost)    # step 5
         excluded: list[int] = []
         for c in cands.tolist():
-            p = self.pose_of[c]
-            state = self._take(c, self.pose_options[p])
+            pose = self.inc.pose_of[c]
+            step = node.take(c, self.inc.options_of_pose[pose])
             if self.branching == 'all':
-                self.pcounts -= self.pose_cover[p]
-            self.curr.append(c)
+                node.poses_left -= self.inc.pose_covers_required[pose]
+            self.path.append(c)
             try:
-                self.add_setup(curr_cost + float(self.cost[c]) + state[2])
+                self.add_setup(curr_cost + float(self.inc.option_cost[c]) + step.contact)
             finally:
-                self.curr.pop()
+                self.path.pop()
                 if self.branching == 'all':
-                    self.pcounts += self.pose_cover[p]
-                self._undo(*state)
+                    node.poses_left += self.inc.pose_covers_required[pose]
+                node.undo(step)
             if self.branching == 'element':
                 # later siblings skip this option: sets holding it were all searched above
-                one = np.array([c], dtype=np.int64)
-                if self.avail[c]:
-                    self._drop(one)
+                if node.available[c]:
+                    node.exclude(np.array([c], dtype=np.int64))
                     excluded.append(c)
-        self._restore(np.asarray(excluded, dtype=np.int64))
+        node.include(np.asarray(excluded, dtype=np.int64))
 
 
 def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool = True,
@@ -508,21 +669,18 @@ def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool =
         raise ValueError(f'time_limit must be > 0 s, got {time_limit!r}')
     s = _Search(pb, time_limit, guiding, pruning, forced_move, bound, branching, max_expansions,
                 cutoff)
-    s.floor = floor
+    s.option_cost_floor = floor
     root_bound = pb.contact_total
     status = 'optimal'
     try:
         if pb.n_elements and bound == 'strong' and pruning:
             for start in ([incumbent] if incumbent else []) + [None]:
-                s.offer(s.greedy_plan(start=start))
+                s.offer(s.greedy.plan(start=start))
             if s.at_floor():
                 raise _SearchStoppedError('optimal')
             s.set_multipliers(s.best_cost - pb.contact_total)
         if pb.n_elements:
-            saved = s.bound
-            s.bound = 'strong'
-            root_bound = s.lower_bound()
-            s.bound = saved
+            root_bound = s.bounds.cost_to_go('strong')
         s.add_setup(0.0)
     except _SearchStoppedError as stop:
         status = str(stop)
@@ -542,7 +700,8 @@ def branch_and_bound(pb: CoverProblem, time_limit: float = 60.0, guiding: bool =
                         proved=proved and (math.isfinite(s.best_cost) or math.isfinite(cutoff)),
                         gap=0.0 if proved else relative_gap(s.best_cost, lb),
                         solver='branch_and_bound', time=elapsed, time_to_best=s.t_best,
-                        n_expansions=s.n_exp, n_expansions_to_best=s.n_exp_best, status=status,
+                        n_expansions=s.n_expansions,
+                        n_expansions_to_best=s.n_expansions_to_best, status=status,
                         extra={'bound': bound, 'branching': branching, 'guiding': guiding,
                                'pruning': pruning, 'forced_move': forced_move,
                                'root_bound': root_bound})
