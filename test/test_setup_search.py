@@ -6,8 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from cleaning_cell.core.cost_model import CostModel, build_cover_problem, sequence_time
-from cleaning_cell.core.setup_search import _cost_step, _Search, branch_and_bound, row_generation
+from cleaning_cell.core.setups.cost_model import CostModel, build_cover_problem, sequence_time
+from cleaning_cell.core.setups.setup_search import (
+    _cost_step,
+    _Search,
+    branch_and_bound,
+    row_generation,
+)
 
 COST = CostModel(setup_time=20.0, tool_width=0.02, tool_speed=0.05, reposition_time=15.0)
 SETTINGS = [dict(bound=b, branching=br, guiding=g, pruning=p, forced_move=f)
@@ -168,7 +173,7 @@ def test_incumbents_and_lagrangian_bound_keep_the_search_exact():
             continue
         s = _Search(pb, 10.0, True, True, True, 'strong', 'element', None)
         s.set_multipliers(math.inf)
-        assert s.u is not None and (s.u >= 0).all()
+        assert s.bounds.multipliers is not None and (s.bounds.multipliers >= 0).all()
         assert s.lower_bound() <= want + 1e-9                    # admissible at the root
         # a bad start (every option: poses repeated) is repaired or ignored, never trusted
         r = branch_and_bound(pb, 10.0, incumbent=list(range(pb.n_options)))

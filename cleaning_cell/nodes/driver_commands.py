@@ -34,7 +34,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.core.oscillation import PATTERNS, PLANES, PROCESS_LIMITS, process_from_config
+from cleaning_cell.core.paths.oscillation import (
+    PATTERNS,
+    PLANES,
+    PROCESS_LIMITS,
+    process_from_config,
+)
 from cleaning_cell.nodes.node_main import StartupError
 from cleaning_cell.sim.abrasion import check_process_value
 from cleaning_cell.sim.motion import MotionResult
