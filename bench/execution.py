@@ -429,6 +429,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--parts', default=','.join(PARTS), help='comma-separated part names')
     ap.add_argument('--rounds', type=int, default=3)
     ap.add_argument('--repeats', type=int, default=1, help='jobs per part (median)')
+    ap.add_argument('--pairs', type=int, default=0,
+                    help='graph / in-process pairs (median; default: --repeats)')
     ap.add_argument('--no-graph', action='store_true', help='skip the graph comparison')
     ap.add_argument('--commit', default='HEAD', help='the commit measured (default HEAD)')
     ap.add_argument('--worktree', action='store_true',
@@ -441,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--part', default='', help=argparse.SUPPRESS)
     ap.add_argument('--out', default='', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    pairs = args.pairs or args.repeats
     if args.child:
         res = _child(Path(args.source), args.part, args.rounds, Path(args.out))
         (Path(args.out) / 'bench.json').write_text(json.dumps(res, default=float))
@@ -488,7 +491,7 @@ def main(argv: list[str] | None = None) -> int:
         graph = inproc = None
         if not args.no_graph:
             runs: dict[str, list[dict]] = {'graph': [], 'in-process': []}
-            for k in range(args.repeats):          # back to back, graph first
+            for k in range(pairs):          # back to back, graph first
                 for name, fn in (('graph', run_graph), ('in-process', run_child)):
                     r = fn(source, GRAPH_PART, rounds,
                            work / f'{name.replace("-", "")}_{k}')
@@ -499,7 +502,7 @@ def main(argv: list[str] | None = None) -> int:
                         continue
                     m = dict(metrics(r), process_wall_s=r['process_wall_s'])
                     runs[name].append(m)
-                    print(f"{name} [{k + 1}/{args.repeats}]: removed {m['removed_frac']:.2%}, "
+                    print(f"{name} [{k + 1}/{pairs}]: removed {m['removed_frac']:.2%}, "
                           f"{m['passes']} passes, wall {m['wall_s']:.0f} s (end to end "
                           f"{m['process_wall_s']:.0f} s)", flush=True)
                 if any('failed' in v[0] for v in runs.values()):
@@ -530,7 +533,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     cmd = 'python bench/execution.py' + (' --quick' if args.quick else '') + (
         f' --parts {args.parts}' if not args.quick and args.parts != ','.join(PARTS) else '') + (
-        f' --repeats {args.repeats}' if args.repeats != 1 else '')
+        f' --repeats {args.repeats}' if args.repeats != 1 else '') + (
+        f' --pairs {pairs}' if pairs != args.repeats else '')
     body = (
         '## Execution (`bench/execution.py`)\n\n'
         f'`{cmd}` ({total / 60:.1f} min), measuring {measured}. The whole job in-process '
@@ -558,7 +562,7 @@ def main(argv: list[str] | None = None) -> int:
         body += '\nStops and refusals, by reason:\n\n' + '\n'.join(reasons) + '\n'
     if graph is not None:
         body += (f'\n### Graph vs in-process ({GRAPH_PART}, {rounds} rounds)\n\n'
-                 f'{args.repeats} pair(s), ' + ('medians; ' if args.repeats > 1 else '')
+                 f'{pairs} pair(s), ' + ('medians; ' if pairs > 1 else '')
                  + '`bash scripts/run_job.sh` (five node processes over DDS, the recorder '
                  'and job_client) and the in-process job (as above), back to back. Job s: '
                  'the sequencer\'s own clock from the start of the job to its end, the same '
