@@ -151,3 +151,18 @@ def test_bad_start_up_parameters_are_one_line_and_exit_2(args, expected):
     assert len(lines) == 1 and lines[0].startswith(expected), lines
     assert 'perception: perception:' not in res.stderr
     assert 'Traceback' not in res.stdout + res.stderr
+
+
+def test_joint_prefixes_are_start_up_parameters_as_in_the_other_nodes(graph):
+    """`-p holder.joint_prefix:=lbr_A` means the same to perception as to the driver and the
+    trajectory generator (it read cell.yaml's prefix before, so arm removal silently found no
+    joints); read-only, like theirs."""
+    cam, proc, _ = graph
+    set_one, get = _params(cam)
+    cell = load_config('cell.yaml')
+    for arm in ('holder', 'cleaner'):
+        assert get(f'{arm}.joint_prefix').string_value == cell.get_str(
+            f'robots.{arm}.joint_prefix')
+    res = set_one('holder.joint_prefix', 'lbr_A')
+    assert not res.successful and 'read-only' in res.reason.lower(), res
+    assert proc.alive()

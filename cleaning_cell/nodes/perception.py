@@ -89,6 +89,14 @@ class PerceptionNode(Node):
         cfg_name = self.get_parameter('config_file').value
         self.cfg = load_config(cfg_name)
         self.cell = load_config('cell.yaml')
+        for arm in ('holder', 'cleaner'):      # as the driver and the trajectory generator
+            self.declare_parameter(f'{arm}.joint_prefix',
+                                   self.cell.get_str(f'robots.{arm}.joint_prefix'),
+                                   ParameterDescriptor(
+                                       description=f'{arm} joint names are <prefix>1..7',
+                                       read_only=True))
+        self._prefix = {a: self.get_parameter(f'{a}.joint_prefix').value
+                        for a in ('holder', 'cleaner')}
         self.mesh = self._load_mesh()
         # the core pipeline (localise, segment, fuse, C_p) and its per-triangle state
         self.observer = StainObserver.from_config(self.mesh, self.cfg, self.cell)
@@ -214,7 +222,7 @@ class PerceptionNode(Node):
         self._holder_pose = msg
 
     def on_joint_state(self, arm: str, msg: JointState) -> None:
-        prefix = self.cell.get_str(f'robots.{arm}.joint_prefix', f'{arm}_joint_')
+        prefix = self._prefix[arm]
         pos = dict(zip(msg.name, msg.position, strict=False))
         names = [f'{prefix}{k}' for k in range(1, 8)]
         if all(n in pos for n in names):

@@ -97,6 +97,16 @@ class _Stop:
             raise StopIteration
 
 
+def _frame_jacobian(robot: RobotModel, q: NDArray, frame_id: int, reference
+                    ) -> tuple[NDArray[np.float64], pin.SE3]:
+    """(J (6, nq) in ``reference``, placement in world) of a frame at q (rad), one pass of
+    forward kinematics."""
+    pin.computeJointJacobians(robot.model, robot.data, q)      # also runs forward kinematics
+    pin.updateFramePlacement(robot.model, robot.data, frame_id)
+    J = pin.getFrameJacobian(robot.model, robot.data, frame_id, reference)
+    return np.array(J), robot.data.oMf[frame_id]
+
+
 def _least_squares(residual, jac, q0: NDArray, robot: RobotModel, done_cost: float,
                    max_nfev: int, margin: float = 0.0):
     """Bounded least squares (scipy dogbox: fast on small problems with active bounds) inside
@@ -122,13 +132,8 @@ class _ToolProblem:
     def _update(self, q: NDArray) -> None:
         if self._q is not None and np.array_equal(q, self._q):
             return
-        r = self.robot
-        pin.computeJointJacobians(r.model, r.data, q)      # also runs forward kinematics
-        pin.updateFramePlacement(r.model, r.data, r.tcp_id)
-        J = pin.getFrameJacobian(r.model, r.data, r.tcp_id, pin.LOCAL_WORLD_ALIGNED)
-        M = r.data.oMf[r.tcp_id]
+        self.J, M = _frame_jacobian(self.robot, q, self.robot.tcp_id, pin.LOCAL_WORLD_ALIGNED)
         self._q = q.copy()
-        self.J = np.array(J)
         self.p = np.array(M.translation)
         self.z = np.array(M.rotation[:, 2])
 
@@ -227,17 +232,12 @@ class _PoseProblem:
     def _update(self, q: NDArray) -> None:
         if self._q is not None and np.array_equal(q, self._q):
             return
-        r = self.robot
-        pin.computeJointJacobians(r.model, r.data, q)      # also runs forward kinematics
-        pin.updateFramePlacement(r.model, r.data, r.flange_id)
-        J = pin.getFrameJacobian(r.model, r.data, r.flange_id, pin.LOCAL)
-        M = r.data.oMf[r.flange_id]
+        self.J, M = _frame_jacobian(self.robot, q, self.robot.flange_id, pin.LOCAL)
         self._q = q.copy()
         self.R = np.array(M.rotation)
         self.p = np.array(M.translation)
         self.E = self.R_t.T @ self.R
         self.e = np.array(pin.log3(self.E))
-        self.J = np.array(J)
 
     def residual(self, q: NDArray) -> NDArray:
         self._update(q)
