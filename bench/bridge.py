@@ -51,7 +51,7 @@ def main() -> int:
         for _ in range(args.losses):
             losses.append(bc.state_loss(probe, proc.proc.pid))
             print(f"loss: {losses[-1]['detect'] * 1000:.0f} ms")
-        probe.set_driver_params({'state_timeout': 1.0})
+        probe.set_driver_params({'state_timeout': 2.0})
     finally:
         stop_rig(proc, probe)
         if rclpy.ok():

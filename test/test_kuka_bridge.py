@@ -100,7 +100,7 @@ def test_state_stream_loss_aborts_and_refuses_until_it_is_back(rig):
     try:
         r = bc.state_loss(probe, proc.proc.pid)
     finally:
-        probe.set_driver_params({'state_timeout': 1.0})
+        probe.set_driver_params({'state_timeout': 2.0})
     print(f"state loss: aborted {r['detect'] * 1000:.0f} ms after the freeze: "
           f"{r['aborted']['reason']}")
     assert r['aborted']['outcome'] == 'aborted', r

@@ -32,9 +32,10 @@ def main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
     if not any(a.startswith('state_timeout:=') for a in bridge):
-        # the shared 2-core CI machine stalls processes for 0.2-0.4 s at times (load 10-20):
-        # the contract suite runs with a looser timeout; test_kuka_bridge checks 0.2 s
-        bridge += ['-p', 'state_timeout:=1.0']
+        # the shared 2-core CI machine stalls processes for 0.2-0.4 s at times (load 10-20),
+        # and once for 1.07 s at the end of a CI run: the contract suite is not about state
+        # loss and runs with a looser timeout; test_kuka_bridge checks detection at 0.2 s
+        bridge += ['-p', 'state_timeout:=2.0']
     py = sys.executable
     procs = [subprocess.Popen([py, '-m', 'cleaning_cell.tools.fake_lbr', '--ros-args', *fake]),
              subprocess.Popen([py, '-m', 'cleaning_cell.nodes.kuka_bridge', '--ros-args',
