@@ -233,14 +233,15 @@ class SimDriver(DriverCommands, Node):
         return min(0.1, max(0.0, self._next_state - time.monotonic()))
 
     def _on_idle(self) -> None:
+        """The state, when it is due (``state_rate``, wall clock): between commands, and at
+        every simulation step of a motion (``_motion_step``)."""
         if time.monotonic() >= self._next_state:
             self.publish_state()
 
     def _motion_step(self) -> bool:
         """Called by the sim at every simulation step of a motion (worker thread): publish
-        the state when it is due (``state_rate``, wall clock); True = stop now."""
-        if time.monotonic() >= self._next_state:
-            self.publish_state()
+        the state when it is due; True = stop now."""
+        self._on_idle()
         return self._stop.is_set()
 
     # ------------------------------------------------------------------ state out
