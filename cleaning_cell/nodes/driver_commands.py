@@ -206,13 +206,16 @@ class DriverCommands:
         """driver/stop: the running command stops (the arm halted at once), the queued ones
         are dropped, each with an ``aborted`` result."""
         t0 = time.monotonic()
-        with self._lock:        # the worker cannot start a command in between
+        with self._lock:        # the worker cannot start or end a command in between
             self._stop_epoch += 1
             active = self._active
             self._stop_time = t0
             self._stop.set()
-        if active is not None and self._halt(active.arm):   # now, not at the next step
-            self._hold_latency = time.monotonic() - t0
+            # halt now, not at the worker's next step; inside the lock, so the result of the
+            # stopped command (written under it) carries this stop's hold latency
+            self._hold_latency = None
+            if active is not None and self._halt(active.arm):
+                self._hold_latency = time.monotonic() - t0
         dropped = 0
         while True:
             try:
