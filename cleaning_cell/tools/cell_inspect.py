@@ -63,9 +63,21 @@ class Inspector:
             self.rclpy.spin_once(self.node, timeout_sec=min(0.05, max(0.0, end -
                                                                       time.monotonic())))
 
+    def others_seen(self) -> bool:
+        """Whether any node but this one has been discovered (by name or by an endpoint)."""
+        me = self.node.get_fully_qualified_name()
+        if any(f'{ns.rstrip("/")}/{name}' != me
+               for name, ns in self.node.get_node_names_and_namespaces()):
+            return True
+        return any(_endpoint(i) != me
+                   for topic, _types in self.node.get_topic_names_and_types()
+                   for i in self.node.get_publishers_info_by_topic(topic))
+
     def settle(self, what=lambda n: n.get_topic_names_and_types()) -> None:
-        """Spin until ``what(node)`` stops changing (1 s, and at least 2 s from the start) or
-        ``wait`` s have passed."""
+        """Spin until ``what(node)`` stops changing (1 s, and at least 2 s from the start) with
+        another node discovered, or ``wait`` s have passed. A graph that shows nothing but this
+        node is not taken as settled before ``wait``: a participant started right after another
+        one exited can take seconds to be answered."""
         start = time.monotonic()
         end, least = start + self.wait, start + min(self.wait, 2.0)   # discovery takes ~1 s
         last, since = None, start
@@ -73,7 +85,8 @@ class Inspector:
             now = what(self.node)
             if now != last:
                 last, since = now, time.monotonic()
-            elif time.monotonic() > least and time.monotonic() - since > 1.0:
+            elif (time.monotonic() > least and time.monotonic() - since > 1.0
+                  and self.others_seen()):
                 return
             self.spin(0.05)
 
