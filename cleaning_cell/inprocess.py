@@ -208,6 +208,8 @@ class InProcessCell:
         pp = self.passes_planner.plan_pass(self.part_pose_now(), ids, pass_number, setup_index,
                                            q_start=self.sim.joint_positions('cleaner'),
                                            holder=None)
+        if pp.unreachable_ids.size:     # the next plan gives them to another setup
+            self.planner.refute(setup_index, pp.unreachable_ids)
         out = self.executor.run(pp, self.process)
         d = out.as_dict()
         d.update(n_targets=int(pp.target_ids.size), coverage=float(pp.coverage.coverage),

@@ -7,6 +7,7 @@
 #                           [--timeout S]
 #                           [--mesh FILE [--scale S] [--stain-faces N] [--seed N] | --part-folder DIR]
 #                           [--views N] [--process-file FILE] [--driver sim_driver|kuka_bridge]
+#                           [--driver-param NAME:=VALUE]...
 # --mesh: a user's STL/OBJ/PLY (metres, or --scale metres per file unit) is prepared with
 # prepare_part into OUT/part/<stem> (validated, subdivided, stained) and the job runs on it;
 # --part-folder: a folder prepare_part wrote, checked the same way. Both refuse a mesh the cell
@@ -15,7 +16,9 @@
 # parameters YAML the job runs with (process.yaml's keys; e.g. learn_parameters'
 # learned_process.yaml; default config/process.yaml). --driver kuka_bridge: the KUKA bridge on
 # the fake LBR iiwa arms (fake_lbr) and the fake camera instead of sim_driver (no abrasion: the
-# stain stays, the job runs its rounds; no ground truth).
+# stain stays, the job runs its rounds; no ground truth). --driver-param: a ROS parameter of the
+# driver node (repeatable), e.g. --driver-param state_timeout:=1.0 for the bridge on a loaded
+# machine, where the fake robot's 100 Hz joint states can pause for longer than the default 0.2 s.
 # Exit 0: the part came clean; 1: the job stopped before (reason on the last line); 2: a node
 # did not start or the graph broke.
 set -euo pipefail
@@ -23,6 +26,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 part="" rounds=3 out=report stop_area=0.0 timeout=900
 mesh="" scale=1.0 part_folder="" views="" stain_args=() process_file="" driver=sim_driver
+driver_params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --part) part="$2"; shift 2 ;;
@@ -37,7 +41,10 @@ while [ $# -gt 0 ]; do
     --views) views="$2"; shift 2 ;;
     --process-file) process_file="$2"; shift 2 ;;
     --driver) driver="$2"; shift 2 ;;
-    -h|--help) sed -n 2,21p "$0"; exit 0 ;;
+    --driver-param)
+      case "$2" in *:=*) ;; *) echo "run_job.sh: --driver-param $2: expected NAME:=VALUE" >&2; exit 2 ;; esac
+      driver_params+=(-p "$2"); shift 2 ;;
+    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
     *) echo "run_job.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -45,8 +52,13 @@ bash scripts/setup_env.sh
 venv="${CLEANING_CELL_VENV:-$here/.venv}"
 py="$venv/bin/python"
 
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# a domain no other graph on this machine uses (two jobs on one domain talk to each other's nodes)
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  ROS_DOMAIN_ID="$("$py" -m cleaning_cell.tools.free_domain 2>/dev/null || true)"
+  ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
+fi
+export ROS_DOMAIN_ID
 mkdir -p "$out/logs"
 rm -rf "$out/job"
 mkdir -p "$out/job"
@@ -139,11 +151,12 @@ elif [ -n "$views" ]; then
 fi
 driver_args=()
 case "$driver" in
-  sim_driver) run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz" ;;
+  sim_driver) run_node sim_driver "${part_args[@]}" -p "state_file:=$out/job/cell_state.npz" \
+    ${driver_params[@]+"${driver_params[@]}"} ;;
   kuka_bridge)
     run_node fake_lbr "${part_args[@]}"
     run_node fake_camera "${part_args[@]}"
-    run_node kuka_bridge "${part_args[@]}"
+    run_node kuka_bridge "${part_args[@]}" ${driver_params[@]+"${driver_params[@]}"}
     driver_args=(-p "driver_node:=kuka_bridge") ;;
   *) echo "run_job.sh: --driver $driver: expected sim_driver or kuka_bridge" >&2; exit 2 ;;
 esac

@@ -259,3 +259,40 @@ def test_the_pipeline_plans_and_replans_a_part():
     assert again.cost == pytest.approx(plan.cost - COST.setup_time
                                        - COST.execution_time(part.areas[done],
                                                              part.passes[done]))
+
+
+def test_refuted_patches_leave_their_setup_in_every_later_plan():
+    """The pass planner found no contact path over some patches of setup 1: the next plan (a
+    replan, and one after a re-sampling) never gives them to that setup again."""
+    plate = Plate()
+    space = default_space(make_transform((-0.5, -0.5, 0.0)))
+    settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
+                               descent='CA_XY', descent_step=0.1, fine_step=0.1,
+                               fine_step_angle=math.pi / 4)
+    planner = SetupPlanner(space, COST, settings, DownReach(), np.eye(4))
+    passes = np.zeros(plate.n_faces, dtype=np.int64)
+    passes[::3] = 1
+    part = part_from_stain(plate, passes)
+    with pytest.raises(ValueError, match='setup 0 is not a setup of the last plan'):
+        planner.refute(0, part.patch_ids[:2])
+    plan = planner.plan(part)
+    mine = part.patch_ids[plan.assignment == 0]
+    refuted = mine[: max(1, mine.size // 2)]
+    sample0 = plan.samples[0].copy()
+    assert planner.refute(0, refuted) > 0
+    assert planner.refute(0, refuted) == 0           # already out of its cover
+    again = planner.plan(part)
+    for pos, s in enumerate(again.samples):
+        if np.allclose(s, sample0):
+            assert not np.isin(part.patch_ids[again.assignment == pos], refuted).any()
+    assert 'pairs refuted by pass planning left out' in again.summary()
+    # a patch set the candidates were not sampled for: sampled again, still refuted
+    more = passes.copy()
+    more[1::7] = 1
+    bigger = part_from_stain(plate, more)
+    third = planner.plan(bigger)
+    rows = [k for k, s in enumerate(third.samples) if np.allclose(s, sample0)]
+    for pos in rows:
+        assert not np.isin(bigger.patch_ids[third.assignment == pos], refuted).any()
+    with pytest.raises(ValueError, match='setup 99 is not a setup of the last plan'):
+        planner.refute(99, refuted)

@@ -48,7 +48,7 @@ from cleaning_cell.core.setups.setup_planning import (
 )
 from cleaning_cell.core.setups.setup_space import setup_space_from_config
 from cleaning_cell.nodes.node_main import run_node
-from cleaning_cell.qos import LATCHED
+from cleaning_cell.qos import COMMAND, LATCHED
 
 SECTION = 'setup_planner.ros__parameters'
 NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
@@ -190,6 +190,9 @@ class SetupPlannerNode(Node):
                                  callback_group=group)
         self.create_subscription(PoseStamped, 'part/pose', self.on_part_pose, LATCHED,
                                  callback_group=group)
+        self.create_subscription(PointCloud2, 'plan/refuted', self.on_refuted, COMMAND,
+                                 callback_group=group)
+        self._plan_stamp = None                         # the last plan's plan/setups stamp
         self.pub_setups = self.create_publisher(PoseArray, 'plan/setups', LATCHED)
         self.pub_assign = self.create_publisher(PointCloud2, 'plan/assignment', LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, 'plan/markers', LATCHED)
@@ -356,6 +359,7 @@ class SetupPlannerNode(Node):
         elapsed = time.perf_counter() - t0
         self._plan = plan
         stamp = self.get_clock().now().to_msg()
+        self._plan_stamp = (stamp.sec, stamp.nanosec)
         self.pub_setups.publish(conv.pose_array_from_matrices(list(plan.poses), 'world', stamp))
         self.pub_assign.publish(self._assignment_msg(part, plan, stamp))
         self.pub_markers.publish(self._markers(part, plan, stamp))
@@ -365,6 +369,32 @@ class SetupPlannerNode(Node):
         self._status('planned', level, message, plan, part, elapsed)
         self.get_logger().info(f'plan: {message}')
         return True, message
+
+    def on_refuted(self, msg: PointCloud2) -> None:
+        """``plan/refuted`` (trajectory generator): triangles a setup of the last plan has no
+        contact path over; the next plan gives them to another setup (SetupPlanner.refute)."""
+        try:
+            f = conv.fields_from_pointcloud2(msg, ['triangle_id', 'setup_index'])
+        except (KeyError, ValueError) as exc:
+            self.get_logger().error(f'plan/refuted rejected: {exc}')
+            return
+        with self._plan_lock:
+            if (msg.header.stamp.sec, msg.header.stamp.nanosec) != self._plan_stamp:
+                self.get_logger().warn('plan/refuted names a plan other than the last one; '
+                                       'ignored')
+                return
+            ids = np.asarray(f['triangle_id'], np.int64)
+            ks = np.asarray(f['setup_index'], np.int64)
+            n = 0
+            for k in np.unique(ks).tolist():
+                try:
+                    n += self._get_planner().refute(int(k), ids[ks == k])
+                except ValueError as exc:
+                    self.get_logger().error(f'plan/refuted rejected: {exc}')
+                    return
+        self.get_logger().info(f'plan/refuted: {ids.size} triangles of setup(s) '
+                               f'{sorted(set(ks.tolist()))} left out of their setup '
+                               f'({n} pairs removed)')
 
     def _assignment_msg(self, part: Part, plan: SetupPlan, stamp) -> PointCloud2:
         centroids = np.asarray(self.mesh.face_centroids)[part.patch_ids]

@@ -138,6 +138,8 @@ class TrajectoryGenerator(Node):
         self.views = observation_views(self.cell)
         self.pub_result = self.create_publisher(String, 'trajectory/result', COMMAND)
         self.pub_markers = self.create_publisher(MarkerArray, 'trajectory/markers', LATCHED)
+        self.pub_refuted = self.create_publisher(PointCloud2, 'plan/refuted', COMMAND)
+        self._plan_stamp = None                         # plan/setups' stamp: the plan's id
         self.create_subscription(PoseArray, 'plan/setups', self.on_setups, LATCHED)
         self.create_subscription(PointCloud2, 'plan/assignment', self.on_assignment, LATCHED)
         self.create_subscription(PoseStamped, 'part/pose', self.on_part_pose, LATCHED)
@@ -278,6 +280,7 @@ class TrajectoryGenerator(Node):
             return
         with self._lock:
             self.setups = setups
+            self._plan_stamp = msg.header.stamp
             self.plans.clear()
         self.get_logger().info(f'plan: {len(setups)} setups')
         self._publish_markers()
@@ -418,6 +421,7 @@ class TrajectoryGenerator(Node):
                 commands = pre
                 if outcome == 'succeeded':
                     plan = self._plan_now(k, i)
+                    self._publish_refuted(k, plan)
                     self._publish_markers(current=(k, i))
                     out = self.executor_.run(plan, self._process())
                     commands += [c.as_dict() for c in out.commands]
@@ -465,6 +469,16 @@ class TrajectoryGenerator(Node):
         with self._lock:
             self.plans[(k, i)] = plan
         return plan
+
+    def _publish_refuted(self, k: int, plan: PassPlan) -> None:
+        """``plan/refuted``: the triangles of setup k the pass found no contact path over
+        (stamped with the plan's plan/setups stamp), for the setup planner's next plan."""
+        ids = plan.unreachable_ids
+        if ids.size == 0 or self._plan_stamp is None:
+            return
+        self.pub_refuted.publish(cv.pointcloud2_from_fields({
+            'triangle_id': ids.astype(np.uint32),
+            'setup_index': np.full(ids.size, k, np.int32)}, 'part', self._plan_stamp))
 
     def interrupt(self) -> None:
         """The node is stopping: the running request ends where it waits."""

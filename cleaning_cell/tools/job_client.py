@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 #: what each node of the job offers, to know it is up: (node, kind, name)
-REQUIRED = (('sim_driver', 'service', 'driver/stop'),
+REQUIRED = (('driver', 'service', 'driver/stop'),
             ('perception', 'service', 'perception/observe'),
             ('setup_planner', 'service', 'setup_planner/plan'),
             ('trajectory_generator', 'service', 'trajectory_generator/cancel'),

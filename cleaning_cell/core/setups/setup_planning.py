@@ -587,6 +587,10 @@ class SetupPlanner:
         #: model), so that a patch the arm reaches only through the holder or the table goes
         #: to another setup
         self.contact_check: ContactCheck | None = None
+        #: the last plan (its rows are candidate rows of the cached candidates)
+        self.last_plan: SetupPlan | None = None
+        #: (sample (D,), face ids) the pass planner found no contact path over
+        self._refuted: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
 
     @classmethod
     def from_config(cls, planner: Config, cell: Config,
@@ -656,6 +660,8 @@ class SetupPlanner:
                                       'setups evaluated')
             self.sampling_time = time.perf_counter() - t0
             self._full, self._mesh, self._ids = full, part.mesh, ids.copy()
+            for sample, faces in self._refuted:       # what execution refuted stays refuted
+                self._drop(sample, faces)
         cols = np.searchsorted(self._ids, ids) if self._ids.size else np.zeros(0, np.int64)
         self._cols = cols
         self.candidates = Candidates(full.samples, full.cover[:, cols], full.n_rfc, full.method)
@@ -703,7 +709,44 @@ class SetupPlanner:
         if unconfirmed:
             plan.notes.append(f'exact check stopped at the time limit: {unconfirmed} of '
                               f'{plan.n_setups} setups not confirmed')
+        if self._refuted:
+            plan.notes.append(f'{sum(f.size for _, f in self._refuted)} (setup, triangle) '
+                              'pairs refuted by pass planning left out')
+        self.last_plan = plan
         return plan
+
+    def refute(self, setup_index: int, face_ids: ArrayLike) -> int:
+        """The pass planner found no contact path over ``face_ids`` (mesh face indices) with
+        the part at setup ``setup_index`` (0-based) of the last plan, although the reachability
+        tests said it reaches them (the raster's IK, the clearance above a segment or the
+        collision check refuted it). Those (setup, face) pairs leave the candidates' cover, for
+        every later plan of this part (also after a re-sampling), so that a replan gives the
+        faces to another setup or reports them uncoverable instead of planning the same pass
+        again. Returns the number of pairs removed now."""
+        plan = self.last_plan
+        if plan is None or not 0 <= setup_index < plan.n_setups or self._full is None:
+            raise ValueError(f'setup {setup_index} is not a setup of the last plan '
+                             f'({0 if plan is None else plan.n_setups} setups)')
+        faces = np.unique(np.asarray(face_ids, dtype=np.int64).reshape(-1))
+        sample = np.asarray(self._full.samples[int(plan.rows[setup_index])], float).copy()
+        if faces.size:
+            self._refuted.append((sample, faces))
+        return self._drop(sample, faces)
+
+    def _drop(self, sample: NDArray[np.float64], faces: NDArray[np.int64]) -> int:
+        """Clear the cover of ``faces`` by the cached candidate at ``sample``."""
+        full = self._full
+        rows = np.flatnonzero(np.all(np.isclose(full.samples, sample, atol=1e-9), axis=1))
+        cols = np.searchsorted(self._ids, faces)
+        keep = cols < self._ids.size
+        cols = cols[keep][self._ids[cols[keep]] == faces[keep]]
+        n = int(full.cover[np.ix_(rows, cols)].sum()) if rows.size and cols.size else 0
+        if n:
+            full.cover[np.ix_(rows, cols)] = False
+            if self.candidates is not None:       # the view the last plan used
+                mine = np.isin(self._cols, cols)
+                self.candidates.cover[np.ix_(rows, np.flatnonzero(mine))] = False
+        return n
 
     def _confirm(self, part: Part, cands: Candidates, plan: SetupPlan,
                  deadline: float = math.inf) -> tuple[bool, int]:
