@@ -123,3 +123,16 @@ def test_rate_service_call_and_parameters(graph):
     assert yaml.safe_load(res.stdout) == {'part': 'demo_bowl_single', 'rounds': 3}
     res = inspect('param', 'cell_manager', 'no_such_parameter')
     assert res.returncode == 1 and 'no parameter' in res.stderr
+
+
+def test_job_client_waits_for_servers_not_for_names_a_client_put_in_the_graph(graph, tmp_path):
+    """cell_manager alone: its clients put perception/observe, setup_planner/plan ... in the
+    graph's service names, but nothing serves them; job_client must not start the job."""
+    res = subprocess.run([sys.executable, '-m', 'cleaning_cell.tools.job_client', '--out',
+                          str(tmp_path / 'r'), '--startup-timeout', '6'], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stdout + res.stderr
+    line = [ln for ln in res.stdout.splitlines() if 'nodes not up within 6 s' in ln]
+    assert line, res.stdout
+    assert 'perception (no service perception/observe)' in line[0], line[0]
+    assert 'cell_manager' not in line[0] and 'start_job: ' not in res.stdout, res.stdout

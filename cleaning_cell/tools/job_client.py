@@ -96,8 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         missing = list(REQUIRED)
         while missing and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.2)
-            services = {n for n, _ in node.get_service_names_and_types()}
-            missing = [r for r in REQUIRED if '/' + r[2] not in services]
+            # a server of each (a client, such as cell_manager's of perception/observe, also
+            # puts a service's name in the graph)
+            missing = [r for r in REQUIRED if node.count_services('/' + r[2]) == 0]
         if missing:
             say('nodes not up within {:g} s: {}'.format(
                 args.startup_timeout, ', '.join(f'{n} (no {k} {s})' for n, k, s in missing)))
