@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.report import machine, markdown_table, median_time, write_section
+from cleaning_cell.config import load_config
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.sim.abrasion import ProcessParams
+from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import solve_tcp_ik
 
@@ -42,8 +43,9 @@ def contact_pass(cell: SimCell, mesh, q_home: np.ndarray, capture_period: float 
         th.start()
     try:
         res = cell.run_contact_path(np.zeros(len(poses)), poses,
-                                    ProcessParams(speed=0.01, oscillation='sine',
-                                                  frequency_x=7.0, amplitude_x=20.0))
+                                    process_from_config(load_config('process.yaml')).with_values(
+                                        speed=0.01, oscillation='sine', frequency_x=7.0,
+                                        amplitude_x=20.0))
     finally:
         done.set()
         if th:

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from processes import process
 
 from cleaning_cell.bridge.contact import (
     STACKS,
@@ -19,7 +20,6 @@ from cleaning_cell.bridge.contact import (
 )
 from cleaning_cell.config import load_config
 from cleaning_cell.core.kinematics.robots import load_robot
-from cleaning_cell.core.paths.oscillation import ProcessParameters
 
 
 def test_pressing_force_adds_the_dead_band_back():
@@ -58,7 +58,7 @@ def _stream(force=12.0, oscillation='none', k=2500.0, bw=15.0, n=50, duration=3.
     jp = np.zeros((n, 7, 3))
     jp[:, 0, 2] = 1.0          # joint 1 moves the tool along its z (the normal)
     jp[:, 1, 0] = 1.0          # joint 2 along x (the overlay)
-    proc = ProcessParameters(normal_force=force, oscillation=oscillation, frequency_x=6.0,
+    proc = process(normal_force=force, oscillation=oscillation, frequency_x=6.0,
                              amplitude_x=15.0, stiffness_x=5000.0)
     return ContactStream(t, q, poses, jp, proc, AdmittanceSettings(k, bw, 0.01))
 

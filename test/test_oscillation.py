@@ -4,11 +4,13 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from processes import process
 
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
+    PROCESS_LIMITS,
     ProcessParameters,
     driver_parameters,
     overlay_pattern,
@@ -33,12 +35,12 @@ def test_defaults_come_from_config_and_validate():
 
 
 def test_bad_values_are_named():
-    with pytest.raises(ValueError, match=r"'stiffness_x' = 6000.0 outside \[0.0, 5000.0\]"):
-        ProcessParameters(stiffness_x=6000.0)
-    with pytest.raises(ValueError, match="'oscillation' = 'square' not one of"):
-        ProcessParameters(oscillation='square')
-    with pytest.raises(ValueError, match="'speed' must be a number"):
-        ProcessParameters(speed='fast')
+    with pytest.raises(ValueError, match=r"stiffness_x = 6000.0 N/m outside \[0.0, 5000.0\] N/m"):
+        process(stiffness_x=6000.0)
+    with pytest.raises(ValueError, match="oscillation 'square' not one of"):
+        process(oscillation='square')
+    with pytest.raises(ValueError, match="speed must be a number"):
+        process(speed='fast')
     bad = Config({'process': {'frequency_x': 99.0}}, '/tmp/process.yaml')
     with pytest.raises(ConfigError, match=r"/tmp/process.yaml: section 'process': .*frequency_x"):
         process_from_config(bad)
@@ -48,12 +50,11 @@ def test_bad_values_are_named():
 
 
 def test_driver_parameters_match_the_driver_contract():
-    names = driver_parameters(ProcessParameters())
+    names = driver_parameters(process())
     assert all(k.startswith('process.') for k in names)
-    abrasion = pytest.importorskip('cleaning_cell.sim.abrasion')
-    contract = set(abrasion.PROCESS_LIMITS) | {'oscillation', 'plane'}
+    contract = set(PROCESS_LIMITS) | {'oscillation', 'plane'}
     assert {k.split('.', 1)[1] for k in names} == contract
-    for name, (lo, hi, _, _) in abrasion.PROCESS_LIMITS.items():
+    for name, (lo, hi, _, _) in PROCESS_LIMITS.items():
         assert LIMITS[name] == (lo, hi), name
     assert isinstance(names['process.speed'], float)
     assert names['process.oscillation'] == 'sine'
@@ -61,7 +62,7 @@ def test_driver_parameters_match_the_driver_contract():
 
 def test_sine_overlay_oscillates_along_tool_x_with_amplitude_f_over_s():
     t, T = straight_path()
-    p = ProcessParameters(oscillation='sine', frequency_x=5.0, amplitude_x=20.0,
+    p = process(oscillation='sine', frequency_x=5.0, amplitude_x=20.0,
                           stiffness_x=4000.0)
     ov = overlay_pattern(t, T, p, samples_per_period=40)
     assert ov.times[0] == 0.0 and ov.times[-1] == pytest.approx(t[-1])
@@ -77,7 +78,7 @@ def test_sine_overlay_oscillates_along_tool_x_with_amplitude_f_over_s():
 
 def test_lissajous_overlay_uses_both_axes_quarter_period_apart():
     t, T = straight_path()
-    p = ProcessParameters(oscillation='lissajous', frequency_x=7.0, frequency_y=2.8,
+    p = process(oscillation='lissajous', frequency_x=7.0, frequency_y=2.8,
                           amplitude_x=30.0, amplitude_y=15.0, stiffness_x=5000.0,
                           stiffness_y=3000.0)
     ov = overlay_pattern(t, T, p)
@@ -91,11 +92,21 @@ def test_lissajous_overlay_uses_both_axes_quarter_period_apart():
 
 def test_no_oscillation_returns_the_path_and_z_axis_is_not_drawn():
     t, T = straight_path()
-    ov = overlay_pattern(t, T, ProcessParameters(oscillation='none'))
+    ov = overlay_pattern(t, T, process(oscillation='none'))
     assert_allclose(ov.points, T[:, :3, 3])
     assert_allclose(ov.times, t)
-    xz = overlay_pattern(t, T, ProcessParameters(oscillation='lissajous', plane='xz'))
+    xz = overlay_pattern(t, T, process(oscillation='lissajous', plane='xz'))
     assert_allclose(xz.offsets[:, 1], 0.0)                    # z: a force, not a displacement
     assert np.abs(xz.offsets[:, 0]).max() > 0
     with pytest.raises(ValueError, match='same N'):
-        overlay_pattern(t[:-1], T, ProcessParameters())
+        overlay_pattern(t[:-1], T, process())
+
+
+def test_process_yaml_is_the_one_source_of_the_defaults():
+    # no field has a default in code: a section without one is refused, naming it
+    partial = Config({'process': {'speed': 0.02}}, '/tmp/process.yaml')
+    with pytest.raises(ConfigError, match=r"/tmp/process.yaml: section 'process': process "
+                       r"parameter\(s\) \['normal_force', .*'amplitude_y'\] missing"):
+        process_from_config(partial)
+    with pytest.raises(TypeError):
+        ProcessParameters()          # the defaults are process.yaml's, not the class's

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from processes import process
 
 from cleaning_cell.config import load_config
 from cleaning_cell.core.params.campaign import (
@@ -30,9 +31,9 @@ from cleaning_cell.core.params.gp import (
 )
 from cleaning_cell.core.params.report import learned_yaml, write_outputs
 from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError, ParamSpec
-from cleaning_cell.core.paths.oscillation import LIMITS, ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import LIMITS, process_from_config
 
-BASE = ProcessParameters(speed=0.02)
+BASE = process(speed=0.02)
 SPECS = [ParamSpec('speed', 0.005, 0.08, scale='log'), ParamSpec('normal_force', 2.0, 30.0),
          ParamSpec('stiffness_x', 500.0, 5000.0, ('stiffness_y',)),
          ParamSpec('frequency_x', 1.0, 15.0)]

@@ -4,15 +4,14 @@ import math
 
 import numpy as np
 import pytest
+from processes import process
 
 from cleaning_cell.config import load_config
+from cleaning_cell.core.paths.oscillation import process_value_error, validate_process
 from cleaning_cell.sim.abrasion import (
     AbrasionConstants,
     AbrasionModel,
-    ProcessParams,
     StainState,
-    check_process_value,
-    make_process,
 )
 
 C = AbrasionConstants(preston_k=3e-8, critical_speed=0.15, saturation_pressure=2e4,
@@ -28,16 +27,16 @@ def test_constants_come_from_sim_yaml():
 
 
 def test_normal_force_is_stiffness_times_commanded_penetration_limited():
-    p = ProcessParams(normal_force=10.0, stiffness_z=2000.0)
+    p = process(normal_force=10.0, stiffness_z=2000.0)
     assert M.commanded_penetration(p) == pytest.approx(0.005)
     assert M.normal_force(p, 0.0) == pytest.approx(10.0)
     assert M.normal_force(p, 0.001) == pytest.approx(8.0)     # tool 1 mm short of the surface
     assert M.normal_force(p, -0.001) == pytest.approx(12.0)   # commanded 1 mm into it
     assert M.normal_force(p, 0.01) == 0.0                     # out of contact
-    soft = ProcessParams(normal_force=10.0, stiffness_z=500.0)  # 20 mm needed, 10 mm allowed
+    soft = process(normal_force=10.0, stiffness_z=500.0)  # 20 mm needed, 10 mm allowed
     assert M.commanded_penetration(soft) == pytest.approx(C.max_deviation)
     assert M.normal_force(soft, 0.0) == pytest.approx(5.0)
-    hard = ProcessParams(normal_force=100.0, stiffness_z=5000.0)
+    hard = process(normal_force=100.0, stiffness_z=5000.0)
     assert M.normal_force(hard, -0.05) == pytest.approx(C.max_force)
 
 
@@ -57,13 +56,13 @@ def test_oscillation_amplitude_peaks_at_resonance_and_is_capped():
 
 def test_oscillation_offsets_follow_the_pattern():
     t = np.linspace(0.0, 1.0, 401)
-    none = M.oscillation_offsets(ProcessParams(oscillation='none'), t)
+    none = M.oscillation_offsets(process(oscillation='none'), t)
     assert not none.any()
-    sine = M.oscillation_offsets(ProcessParams(oscillation='sine', plane='xy'), t)
+    sine = M.oscillation_offsets(process(oscillation='sine', plane='xy'), t)
     assert sine[:, 0].std() > 0 and not sine[:, 1:].any()
-    lis = M.oscillation_offsets(ProcessParams(oscillation='lissajous', plane='yz'), t)
+    lis = M.oscillation_offsets(process(oscillation='lissajous', plane='yz'), t)
     assert lis[:, 1].std() > 0 and not lis[:, [0, 2]].any()  # the z axis modulates force
-    assert M.force_modulation(ProcessParams(oscillation='lissajous', plane='xz',
+    assert M.force_modulation(process(oscillation='lissajous', plane='xz',
                                             amplitude_y=5.0), 0.0) == pytest.approx(5.0)
 
 
@@ -120,12 +119,12 @@ def test_stain_state_thins_only_under_the_tool_and_not_below_zero():
     ('colour', 1.0, "unknown process parameter 'colour'"),
 ])
 def test_process_values_are_validated(name, value, message):
-    reason = check_process_value(name, value)
+    reason = process_value_error(name, value)
     assert reason is not None and message in reason
-    with pytest.raises(ValueError, match='.'):
-        make_process(**{name: value})
+    with pytest.raises(ValueError, match=f'^test: .*{name}'):
+        validate_process({name: value}, 'test')
 
 
 def test_good_process_values_pass():
-    assert check_process_value('stiffness_z', 5000) is None
-    assert make_process(frequency_x=7.0, oscillation='lissajous').frequency_x == 7.0
+    assert process_value_error('stiffness_z', 5000) is None
+    assert process(frequency_x=7.0, oscillation='lissajous').frequency_x == 7.0

@@ -3,11 +3,11 @@ path cleans a stained region, and both the ground truth and the camera see the s
 import numpy as np
 import open3d as o3d
 import pytest
+from processes import process
 
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import apply, invert, rotate
 from cleaning_cell.core.perception.camera_model import project
-from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell
 
 pytestmark = pytest.mark.slow
@@ -97,7 +97,7 @@ def test_holder_poses_then_contact_cleans_what_the_camera_sees(cell, mesh):
         h0 = cell.thickness()
         before = dark_pixels(cell, cell.capture(), under)
         res = cell.run_contact_path(np.zeros(len(poses)), poses,
-                                    ProcessParams(normal_force=15.0, speed=0.02))
+                                    process(normal_force=15.0, speed=0.02))
         assert res.ok, res
         assert 12.0 < res.peak_force < 20.0
         from test_sim_motion import go_home  # noqa: PLC0415

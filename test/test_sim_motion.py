@@ -2,10 +2,10 @@
 anything moves; collisions, the damage force and a stop abort a running motion."""
 import numpy as np
 import pytest
+from processes import process
 
 from cleaning_cell.config import load_config
 from cleaning_cell.core.geometry.surfaces import make_surface
-from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import MotionSettings, RefusedError, canonical_trajectory
 
@@ -109,17 +109,17 @@ def test_contact_refusals_name_the_problem(cell, mesh):
     poses = contact_poses(cell, mesh)
     t = np.linspace(0, 3, len(poses))
     cases = [
-        (t, poses, ProcessParams(normal_force=45.0),
+        (t, poses, process(normal_force=45.0),
          "normal_force 45 N above the part's damage limit 40 N"),
-        (t, contact_poses(cell, mesh, lift=0.03), ProcessParams(), 'pose 0 is off the part'),
-        (np.linspace(0, 0.01, len(poses)), poses, ProcessParams(), 'm/s > 0.5 m/s'),
-        (t[::-1], poses, ProcessParams(), 'stamps must increase'),
-        (t[:1], poses[:1], ProcessParams(), 'at least 2 poses'),
+        (t, contact_poses(cell, mesh, lift=0.03), process(), 'pose 0 is off the part'),
+        (np.linspace(0, 0.01, len(poses)), poses, process(), 'm/s > 0.5 m/s'),
+        (t[::-1], poses, process(), 'stamps must increase'),
+        (t[:1], poses[:1], process(), 'at least 2 poses'),
     ]
     tilted = poses.copy()
     R = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)   # tool axis turned 90 deg
     tilted[:, :3, :3] = tilted[:, :3, :3] @ R
-    cases.append((t, tilted, ProcessParams(), 'deg from the surface normal'))
+    cases.append((t, tilted, process(), 'deg from the surface normal'))
     for times, P, proc, message in cases:
         res = cell.run_contact_path(times, P, proc)
         assert res.outcome == 'refused', (message, res)
@@ -132,7 +132,7 @@ def test_untimed_path_is_timed_at_the_process_speed(cell, mesh):
     poses = contact_poses(cell, mesh)
     length = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum()
     res = cell.run_contact_path(np.zeros(len(poses)), poses,
-                                ProcessParams(speed=0.05, oscillation='none'))
+                                process(speed=0.05, oscillation='none'))
     assert res.ok, res
     assert res.values['contact_time'] == pytest.approx(length / 0.05, abs=0.02)
     assert res.peak_force == pytest.approx(10.0, abs=1.5)
@@ -144,7 +144,7 @@ def test_pressing_through_the_part_is_aborted_at_the_damage_limit(cell, mesh):
     q0 = cell.joint_positions('cleaner')
     poses = contact_poses(cell, mesh, lift=-0.004)        # 4 mm into the part
     res = cell.run_contact_path(np.zeros(len(poses)), poses,
-                                ProcessParams(normal_force=30.0, stiffness_z=5000.0))
+                                process(normal_force=30.0, stiffness_z=5000.0))
     assert res.outcome == 'aborted' and 'damage limit 40 N' in res.reason, res
     assert res.peak_force > 40.0
     go_home(cell, 'cleaner', q0)

@@ -8,9 +8,9 @@ import time
 
 import numpy as np
 import pytest
+from processes import process
 
 from cleaning_cell.core.geometry.surfaces import make_surface
-from cleaning_cell.sim.abrasion import ProcessParams
 from cleaning_cell.sim.cell import SimCell, StateFileError
 
 pytestmark = pytest.mark.slow
@@ -35,7 +35,7 @@ def used_cell(mesh):
     q_c0 = cell.joint_positions('cleaner')
     poses, _ = path_on_part(mesh, cell.part_pose(), np.linspace(0.05, 0.11, 21), 0.0)
     h0 = cell.thickness()
-    res = cell.run_contact_path(np.zeros(len(poses)), poses, ProcessParams(speed=0.03))
+    res = cell.run_contact_path(np.zeros(len(poses)), poses, process(speed=0.03))
     assert res.ok, res
     assert (cell.thickness() < h0).sum() > 20
     q = cell.joint_positions('holder')

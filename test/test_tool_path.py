@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from meshes import flat_grid
 from numpy.testing import assert_allclose, assert_array_equal
+from processes import process
 
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.surfaces import make_surface
@@ -227,7 +228,6 @@ def _floor_and_wall() -> PartMesh:
 
 
 def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
-    from cleaning_cell.core.paths.oscillation import ProcessParameters
 
     mesh = _floor_and_wall()
     xs = np.array([0.0, 0.07, 0.074, 0.077, 0.08, 0.09])
@@ -243,7 +243,7 @@ def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
     turned = frames @ make_transform((0, 0, 0), (0, 0, np.pi / 2))   # the overlay along the wall
     assert planner.tool_side_clear(turned).tolist() == [True, True, True, True, False, False]
     calm = PassPlanner(mesh, load_robot('cleaner'),
-                       process=ProcessParameters(oscillation='none', amplitude_x=0.0,
+                       process=process(oscillation='none', amplitude_x=0.0,
                                                  amplitude_y=0.0))
     assert calm.tool_side_clear(frames).tolist() == [True, True, True, True, False, False]
 

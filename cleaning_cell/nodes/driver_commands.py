@@ -39,9 +39,9 @@ from cleaning_cell.core.paths.oscillation import (
     PLANES,
     PROCESS_LIMITS,
     process_from_config,
+    process_value_error,
 )
 from cleaning_cell.nodes.node_main import StartupError
-from cleaning_cell.sim.abrasion import check_process_value
 from cleaning_cell.sim.motion import MotionResult
 
 QUEUE_SIZE = 64
@@ -141,7 +141,7 @@ class DriverCommands:
         # what the descriptors cannot say (a choice of strings), checked as at run time
         for name in ('process.oscillation', 'process.plane'):
             value = self.get_parameter(name).value
-            reason = check_process_value(name.split('.', 1)[1], value)
+            reason = process_value_error(name.split('.', 1)[1], value)
             if reason:
                 raise StartupError(f'parameter {name} = {value!r} refused: {reason}')
 
@@ -151,7 +151,7 @@ class DriverCommands:
         for prm in params:
             if prm.name.startswith('process.'):
                 value = float(prm.value) if prm.type_ == prm.Type.INTEGER else prm.value
-                reason = check_process_value(prm.name.split('.', 1)[1], value)
+                reason = process_value_error(prm.name.split('.', 1)[1], value)
                 if reason:
                     return reason
         return ''

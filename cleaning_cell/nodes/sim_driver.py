@@ -25,13 +25,10 @@ from trajectory_msgs.msg import JointTrajectory
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
 from cleaning_cell.core.geometry.parts import build_part, demo_part_name, load_prepared
+from cleaning_cell.core.paths.oscillation import PROCESS_LIMITS, ProcessParameters
 from cleaning_cell.nodes.driver_commands import Command, DriverCommands
 from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.qos import CAMERA, COMMAND, LATCHED, SENSOR
-from cleaning_cell.sim.abrasion import (
-    PROCESS_LIMITS,
-    ProcessParams,
-)
 from cleaning_cell.sim.cell import SimCell, StateFileError
 from cleaning_cell.sim.motion import MotionResult
 from cleaning_cell.sim.world import ARMS
@@ -155,14 +152,14 @@ class SimDriver(DriverCommands, Node):
                 self.sim.runner.s = self.sim.settings
         return SetParametersResult(successful=True)
 
-    def process(self) -> ProcessParams:
+    def process(self) -> ProcessParameters:
         """The process parameters now (applied at the start of a contact path)."""
         values = {}
         for name in PROCESS_LIMITS:
             values[name] = float(self.get_parameter(f'process.{name}').value)
         values['oscillation'] = self.get_parameter('process.oscillation').value
         values['plane'] = self.get_parameter('process.plane').value
-        return ProcessParams(**values)
+        return ProcessParameters(**values)
 
     def _build_sim(self, cell_cfg, sim_cfg) -> SimCell:
         folder = self.get_parameter('part_folder').value

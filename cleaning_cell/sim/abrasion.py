@@ -28,50 +28,18 @@ start of a path, never in the middle).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config
-from cleaning_cell.core.paths.oscillation import (
-    PATTERNS,
-    PLANES,
-    PROCESS_LIMITS,
-    ProcessParameters,
-)
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 
-# The process parameters of the driver contract are defined once, in core (the trajectory side
-# sends them, the driver checks and applies them).
+# The process parameters of the driver contract are defined and checked once, in core
+# (core/paths/oscillation.py: the trajectory side sends them, the driver checks and applies
+# them).
 ProcessParams = ProcessParameters
-
-
-def check_process_value(name: str, value: object) -> str | None:
-    """None if ``value`` is valid for process parameter ``name``, else the reason."""
-    if name == 'oscillation':
-        return None if value in PATTERNS else f'oscillation {value!r} not one of {list(PATTERNS)}'
-    if name == 'plane':
-        return None if value in PLANES else f'plane {value!r} not one of {list(PLANES)}'
-    if name not in PROCESS_LIMITS:
-        return f'unknown process parameter {name!r}'
-    lo, hi, unit, _ = PROCESS_LIMITS[name]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return f'{name} must be a number, got {value!r}'
-    if not math.isfinite(value) or not lo <= value <= hi:
-        return f'{name} = {value!r} {unit} outside [{lo}, {hi}] {unit}'
-    return None
-
-
-def make_process(**values: object) -> ProcessParams:
-    """ProcessParams from keyword values; raises ValueError naming the first bad one."""
-    names = {f.name for f in fields(ProcessParams)}
-    for name, value in values.items():
-        if name not in names:
-            raise ValueError(f'unknown process parameter {name!r}')
-        reason = check_process_value(name, value)
-        if reason:
-            raise ValueError(reason)
-    return ProcessParams(**values)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)

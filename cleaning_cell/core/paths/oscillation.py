@@ -11,7 +11,7 @@ modulates the force instead and is not drawn.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,21 +45,23 @@ CHOICES: dict[str, tuple[str, ...]] = {'oscillation': PATTERNS, 'plane': PLANES}
 
 @dataclass(frozen=True)
 class ProcessParameters:
-    """What travels with every contact path to the driver (§VIII), SI units."""
+    """What travels with every contact path to the driver (§VIII), SI units. Every field is
+    required: the values come from config/process.yaml (:func:`process_from_config`) or a
+    learned process file, the one source of the defaults."""
 
-    speed: float = 0.05
-    normal_force: float = 10.0
-    stiffness_x: float = 5000.0
-    stiffness_y: float = 5000.0
-    stiffness_z: float = 2000.0
-    stiffness_rot: float = 300.0
-    damping: float = 0.7
-    oscillation: str = 'sine'
-    plane: str = 'xy'
-    frequency_x: float = 7.0
-    frequency_y: float = 2.8
-    amplitude_x: float = 20.0
-    amplitude_y: float = 20.0
+    speed: float
+    normal_force: float
+    stiffness_x: float
+    stiffness_y: float
+    stiffness_z: float
+    stiffness_rot: float
+    damping: float
+    oscillation: str
+    plane: str
+    frequency_x: float
+    frequency_y: float
+    amplitude_x: float
+    amplitude_y: float
 
     def __post_init__(self) -> None:
         validate_process(asdict(self), 'ProcessParameters')
@@ -91,39 +93,52 @@ class ProcessParameters:
         return out
 
 
+def process_value_error(name: str, value: object) -> str | None:
+    """None if ``value`` is valid for process parameter ``name``, else the reason (naming the
+    parameter, the value and the limits with their unit). The one check of a process value:
+    the planner's config, the driver's ROS parameters and the sim all use it."""
+    if name in CHOICES:
+        choices = CHOICES[name]
+        return None if value in choices else f'{name} {value!r} not one of {list(choices)}'
+    if name not in PROCESS_LIMITS:
+        return f'unknown process parameter {name!r}'
+    lo, hi, unit, _ = PROCESS_LIMITS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f'{name} must be a number, got {value!r}'
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return f'{name} = {value!r} {unit} outside [{lo}, {hi}] {unit}'
+    return None
+
+
 def validate_process(values: dict, source: str) -> None:
     """Check every process field; raise ValueError naming ``source``, the field and the value."""
     unknown = sorted(set(values) - set(LIMITS) - set(CHOICES))
     if unknown:
         raise ValueError(f'{source}: unknown process parameter(s) {unknown}; known: '
                          f'{sorted([*LIMITS, *CHOICES])}')
-    for name, (lo, hi) in LIMITS.items():
-        if name not in values:
-            continue
-        v = values[name]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f'{source}: process parameter {name!r} must be a number, got {v!r}')
-        if not lo <= v <= hi:
-            raise ValueError(f'{source}: process parameter {name!r} = {v!r} outside '
-                             f'[{lo}, {hi}]')
-    for name, choices in CHOICES.items():
-        if name in values and values[name] not in choices:
-            raise ValueError(f'{source}: process parameter {name!r} = {values[name]!r} not one '
-                             f'of {list(choices)}')
+    for name, value in values.items():
+        reason = process_value_error(name, value)
+        if reason:
+            raise ValueError(f'{source}: process parameter {reason}')
 
 
 def process_from_config(cfg: Config, section: str = 'process') -> ProcessParameters:
     """ProcessParameters from a config section (default ``process`` of config/process.yaml);
-    missing fields keep their defaults.
+    every field must be given.
 
     Raises:
-        ConfigError: unknown field or a value out of range (names file, field, value).
+        ConfigError: unknown or missing field or a value out of range (names file, field,
+            value).
     """
     sec = cfg.section(section)
     try:
         validate_process(sec.data, f'{cfg.source}: section {section!r}')
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    missing = [f.name for f in fields(ProcessParameters) if f.name not in sec.data]
+    if missing:
+        raise ConfigError(f'{cfg.source}: section {section!r}: process parameter(s) {missing} '
+                          'missing')
     return ProcessParameters(**sec.data)
 
 
