@@ -122,7 +122,7 @@ _FACES: dict[str, object] = {}
 def _face_areas(part: str):
     """(F,) m^2 of the part's triangles (the code measured builds the part)."""
     if part not in _FACES:
-        from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
+        from cleaning_cell.configured import build_part  # noqa: PLC0415
         _FACES[part] = build_part(part).mesh.face_areas
     return _FACES[part]
 

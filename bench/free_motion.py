@@ -26,10 +26,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.geometry.parts import build_part  # noqa: E402
+from cleaning_cell.configured import build_part, load_robot  # noqa: E402
 from cleaning_cell.core.geometry.transforms import invert  # noqa: E402
 from cleaning_cell.core.kinematics.ik import solve_tool_ik  # noqa: E402
-from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
 from cleaning_cell.core.motion.collision import CellCollision  # noqa: E402
 from cleaning_cell.core.motion.free_motion import FreeMotionPlanner  # noqa: E402
 

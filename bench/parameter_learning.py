@@ -44,7 +44,7 @@ class TrueModel:
     """Evaluation only: the sim's abrasion model on the coupon (module docstring)."""
 
     def __init__(self, lc):
-        from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
+        from cleaning_cell.configured import build_part  # noqa: PLC0415
         from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel  # noqa: PLC0415
 
         sim = load_config('sim.yaml')

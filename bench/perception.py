@@ -29,11 +29,10 @@ from render_scene import arm_clutter, random_part_pose, render_scene  # noqa: E4
 
 from bench.report import markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
+from cleaning_cell.configured import camera_from_config, load_robot  # noqa: E402
 from cleaning_cell.core.geometry.stain import generate_stain  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import apply, invert, make_transform  # noqa: E402
-from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
-from cleaning_cell.core.perception.camera_model import camera_from_config  # noqa: E402
 from cleaning_cell.core.perception.cleaning_performance import cleaning_performance  # noqa: E402
 from cleaning_cell.core.perception.localisation import (  # noqa: E402
     LocalisationError,
@@ -195,7 +194,8 @@ def sim_frame(mesh, model, truth, camera, cell, sim, loc_params, seg_params, vis
         return f'SimCell frame: not run ({exc}).'
     try:
         layer = sim.get_float('part.layer_thickness')
-        with SimCell(mesh.vertices, mesh.faces, truth * layer, cell, sim) as sc:
+        with SimCell(mesh.vertices, mesh.faces, truth * layer, cell, sim,
+                     load_config('trajectory.yaml')) as sc:
             frame = sc.capture()
             T_true = sc.part_pose()
             grasp = make_transform(cell.get_vector('grasp.xyz', 3),

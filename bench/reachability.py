@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
+from cleaning_cell.configured import load_robot  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import apply, make_transform, rotate  # noqa: E402
 from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
@@ -51,7 +52,7 @@ from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
     reachability_from_config,
     reachable_patches,
 )
-from cleaning_cell.core.kinematics.robots import RobotModel, load_robot  # noqa: E402
+from cleaning_cell.core.kinematics.robots import RobotModel  # noqa: E402
 
 SEED = 20240601
 

@@ -27,11 +27,11 @@ if str(ROOT) not in sys.path:
 
 from bench.report import BENCHMARKS, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.geometry.stain import stain_for  # noqa: E402
+from cleaning_cell.configured import load_robot, stain_for  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
 from cleaning_cell.core.kinematics.registry import make_reachability  # noqa: E402
-from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
+from cleaning_cell.core.paths.oscillation import process_from_config  # noqa: E402
 from cleaning_cell.core.setups.cost_model import (  # noqa: E402
     CostModel,
     build_cover_problem,
@@ -526,7 +526,8 @@ def main(argv=None) -> int:
         return 0
     t_start = time.perf_counter()
     cost = cost_model_from_config(load_config('planner.yaml').section(
-        'setup_planner.ros__parameters'), load_config('cell.yaml'))
+        'setup_planner.ros__parameters'), load_config('cell.yaml'),
+        process_from_config(load_config('process.yaml')).speed)
     trials = 10 if a.quick else 100
     descents_iii = ['none', 'CA_XY', 'CA_XY_A', 'CA_XYA']
     descents_iv = ['none', 'CA_XY', 'CA_XY_A', 'CA_XYA']       # the paper's Table IV rows

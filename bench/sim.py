@@ -15,6 +15,7 @@ import numpy as np
 
 from bench.report import machine, markdown_table, median_time, write_section
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.core.paths.oscillation import process_from_config
@@ -70,7 +71,7 @@ def main() -> None:
 
         sim = load_config('sim.yaml')
         sim.data['physics']['drive'] = drive
-        cell = SimCell.from_passes(mesh.vertices, mesh.faces, passes, sim=sim)
+        cell = sim_cell_from_passes(mesh.vertices, mesh.faces, passes, sim=sim)
         q_home = cell.joint_positions('cleaner')
         for period in (None, 0.5):
             ratios, cpu, frames = [], [], 0

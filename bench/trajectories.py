@@ -29,14 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.geometry.stain import stain_for  # noqa: E402
+from cleaning_cell.configured import load_robot, pass_planner, setup_planner, stain_for  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import invert, make_transform  # noqa: E402
 from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
     reachability_from_config,
     reachable_patches,
 )
-from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
 from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner  # noqa: E402
 from cleaning_cell.core.paths.pass_sets import pass_patch_sets  # noqa: E402
 
@@ -51,14 +50,14 @@ SYNTHETIC = {
 
 def bowl_case():
     """(mesh, [(setup index, T_world_part, patch ids, passes)]) of the demo bowl's plan."""
-    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
-    from cleaning_cell.core.setups.setup_planning import SetupPlanner, part_from_stain  # noqa: PLC0415
+    from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.setups.setup_planning import part_from_stain  # noqa: PLC0415
 
     cell = load_config('cell.yaml')
     cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')
     prepared = build_part(demo_part_name())
     part = part_from_stain(prepared.mesh, prepared.stain)
-    plan = SetupPlanner.from_config(cfg, cell).plan(part)
+    plan = setup_planner(cfg, cell).plan(part)
     setups = []
     for k in range(plan.n_setups):
         mine = plan.assignment == k
@@ -88,7 +87,7 @@ def generate_all(planner: PassPlanner, setups) -> list[PassPlan]:
 
 
 def run(name: str, mesh, setups, note: str, cleaner, repeats: int) -> dict:
-    planner = PassPlanner(mesh, cleaner)
+    planner = pass_planner(mesh, cleaner)
     generate_all(planner, setups[:1])                           # warm caches (KD-trees)
     times, plans = [], None
     for _ in range(repeats):

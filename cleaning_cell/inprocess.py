@@ -109,14 +109,13 @@ class InProcessCell:
     """
 
     def __init__(self, mesh, sim, cell: Config | None = None):
-        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
-        from cleaning_cell.core.paths.oscillation import process_from_config  # noqa: PLC0415
-        from cleaning_cell.core.paths.pass_planner import (  # noqa: PLC0415
-            PassPlanner,
-            arm_velocity_limits,
+        from cleaning_cell.configured import (  # noqa: PLC0415
             grasp_from_config,
+            load_robot,  # noqa: PLC0415
             settings_from_config,
         )
+        from cleaning_cell.core.paths.oscillation import process_from_config  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_planner import PassPlanner, arm_velocity_limits  # noqa: PLC0415
         from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
         from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
 
@@ -126,9 +125,10 @@ class InProcessCell:
         self.holder = load_robot('holder', self.cell_cfg)
         self.observer = StainObserver.from_config(mesh, load_config('perception.yaml'),
                                                   self.cell_cfg)
-        self.planner = SetupPlanner.from_config(
-            load_config('planner.yaml').section('setup_planner.ros__parameters'), self.cell_cfg)
         self.process = process_from_config(load_config('process.yaml'))
+        self.planner = SetupPlanner.from_config(
+            load_config('planner.yaml').section('setup_planner.ros__parameters'), self.cell_cfg,
+            self.process.speed)
         settings = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg)
         self.grasp = grasp_from_config(self.cell_cfg)
         self.passes_planner = PassPlanner(mesh, self.cleaner, settings, self.process,

@@ -495,7 +495,7 @@ def write_html(out: str | Path, state: dict | None = None, summary: dict | None 
             from cleaning_cell.tools.recorder import summary as mcap_summary  # noqa: PLC0415
             mcap_summary(recording)            # a finished file (else ValueError)
             if mesh is None:
-                from cleaning_cell.core.geometry.parts import node_part_mesh  # noqa: PLC0415
+                from cleaning_cell.configured import node_part_mesh  # noqa: PLC0415
                 mesh = node_part_mesh(part_folder=str(part_folder or ''), part=part)
             scene = scene_from_recording(recording, mesh, state)
             if not scene['observations']:

@@ -25,7 +25,6 @@ setup_planner:
     # tool.tip_diameter unless cost.tip_diameter is set) x (1 - overlap).
     cost:
       setup_time: 30.0                  # s, t_s: holder move + re-localisation
-      tool_speed: 0.02                  # m/s, sweep speed in contact
       overlap: 0.2                      # fraction of the tip width shared by adjacent lines
       reposition_time: 10.0             # s per pass: approach, retract, jumps between patches
 

@@ -12,7 +12,7 @@ part:
   force_limit: 40.0       # N, the part's damage limit: the trajectory generator sends no contact
                           # path with a higher normal_force (learning.yaml bounds it the same)
 process:
-  speed: 0.02             # v, m/s along the path (keep = planner.yaml cost.tool_speed)
+  speed: 0.02             # v, m/s along the path (also the setup planner's cost model v)
   normal_force: 10.0      # F_z, N along the tool axis
   stiffness_x: 5000.0     # S_x, N/m
   stiffness_y: 5000.0     # S_y, N/m

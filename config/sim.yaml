@@ -42,8 +42,8 @@ contact:
   surface_tolerance: 0.005         # m; a path pose farther than this from the part is off the part
   max_tilt_deg: 25.0               # tool axis within this of the surface normal (either side)
   max_speed: 0.5                   # m/s along the path
-  approach_distance: 0.03          # m; approach and retract along the tool axis (= trajectory.yaml motion.clearance)
-  approach_speed: 0.05             # m/s for the straight approach/retract
+  # the approach and retract along the tool axis: trajectory.yaml motion.clearance (m) at
+  # motion.approach_speed (m/s), the lead-in/out the planner plans with (one source)
   free_speed_scale: 0.5            # joint moves the driver plans itself run at this x limits
   start_tolerance: 0.002           # m; closer than this to the first pose: no approach move
   ik: path                         # path: the cell's path IK (core/paths/joint_path.py, trajectory.yaml

@@ -1,6 +1,6 @@
 # Trajectory generation (§VI): raster paths, contact segments, IK along paths, repositioning.
-# The tool (tip_diameter, tilt_tolerance_deg) and the arms come from cell.yaml; the tool speed
-# from process.yaml. Units: metres, seconds, radians (names ending in _deg are degrees).
+# The tool (tip_diameter, tilt_tolerance_deg) and the arms (velocity limits) come from cell.yaml;
+# the tool speed from process.yaml. Units: metres, seconds, radians (names ending in _deg are degrees).
 raster:
   overlap: 0.2                # line spacing = tip_diameter * (1 - overlap)
   waypoint_spacing: 0.01      # m between waypoints along a line
@@ -36,9 +36,10 @@ ik:
   seed: 0
 
 motion:
-  clearance: 0.03             # m retreat between contact segments (= sim.yaml contact.approach_distance)
+  clearance: 0.03             # m retreat between contact segments; also the drivers' approach and
+                              # retract of a contact path (sim_driver, kuka_bridge read it here)
   approach_height: 0.25       # m above the first / last contact pose of a pass (clears the demo bowl rim)
-  approach_speed: 0.05        # m/s straight in and out along the tool axis
+  approach_speed: 0.05        # m/s straight in and out along the tool axis (planner and drivers)
   transit_speed: 0.20         # m/s TCP speed of free moves between segments
   transit_spacing: 0.02       # m between the poses of a repositioning move
   velocity_scale: 0.5         # moves use this x cell.yaml robots.cleaner.velocity_limits_deg_s

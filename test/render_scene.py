@@ -12,12 +12,12 @@ import numpy as np
 import pybullet as p
 from scipy.spatial import Delaunay
 
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform, to_quat
 from cleaning_cell.core.perception.camera_model import (
     CameraModel,
     backproject,
-    camera_from_config,
     depth_from_zbuffer,
     opengl_projection_matrix,
     opengl_view_matrix,

@@ -12,6 +12,7 @@ import open3d as o3d
 import pytest
 from numpy.testing import assert_array_equal
 
+from cleaning_cell.configured import build_part, node_part_mesh, prepare_part
 from cleaning_cell.core.geometry import parts
 from cleaning_cell.core.geometry.mesh import (
     MeshError,
@@ -22,12 +23,7 @@ from cleaning_cell.core.geometry.mesh import (
     save_mesh,
     subdivide_to_area,
 )
-from cleaning_cell.core.geometry.parts import (
-    build_part,
-    load_prepared,
-    node_part_mesh,
-    prepare_part,
-)
+from cleaning_cell.core.geometry.parts import load_prepared
 from cleaning_cell.tools import prepare_part as pp
 from cleaning_cell.tools.prepare_part import main
 

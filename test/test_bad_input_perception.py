@@ -20,9 +20,9 @@ from test_perception_node import FakeCamera, _observe, _scene
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.mesh import save_mesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform
-from cleaning_cell.core.perception.camera_model import camera_from_config
 
 pytestmark = pytest.mark.graph
 

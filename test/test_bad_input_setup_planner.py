@@ -16,7 +16,7 @@ from test_setup_planner_node import Probe, stain_msg
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.geometry.parts import build_part
+from cleaning_cell.configured import build_part, setup_planner
 from cleaning_cell.core.setups.setup_planning import Part, SetupPlanner, part_from_stain
 
 AWAY = [5.0, 5.0, 0.0]      # m: a setup region neither arm reaches
@@ -28,7 +28,7 @@ def planner(**overrides) -> SetupPlanner:
     for name, value in overrides.items():
         group, key = name.split('__')
         data[group][key] = value
-    return SetupPlanner.from_config(Config(data, 'test'), load_config('cell.yaml'))
+    return setup_planner(Config(data, 'test'), load_config('cell.yaml'))
 
 
 # ------------------------------------------------------------------ core

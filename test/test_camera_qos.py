@@ -19,8 +19,8 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.mesh import save_mesh
-from cleaning_cell.core.perception.camera_model import camera_from_config
 from cleaning_cell.qos import LATCHED
 
 pytestmark = pytest.mark.graph

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from render_scene import blob_stain, facing_pose, make_bowl, render_scene
 
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.transforms import invert
-from cleaning_cell.core.perception.camera_model import camera_from_config
 from cleaning_cell.core.perception.cleaning_performance import (
     cleaning_performance,
     stain_image_from_triangles,

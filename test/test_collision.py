@@ -6,9 +6,9 @@ import pytest
 from meshes import flat_grid
 
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.motion.collision import ALLOWED_PAIRS, CONTACT_PAIRS, CellCollision
 
 CELL = load_config('cell.yaml')
@@ -183,7 +183,7 @@ def test_agrees_with_sim(part):
     if part == 'dish':
         m, n = dish(), 300
     else:
-        from cleaning_cell.core.geometry.parts import build_part
+        from cleaning_cell.configured import build_part
 
         m, n = build_part('demo_bowl').mesh, 300
     c = CellCollision.from_config(CELL, m.vertices, m.faces)

@@ -44,22 +44,27 @@ def test_cost_model_rejects_bad_values():
 def test_cost_model_from_the_planner_and_cell_config():
     planner = load_config('planner.yaml').section('setup_planner.ros__parameters')
     cell = load_config('cell.yaml')
-    cm = cost_model_from_config(planner, cell)
+    process = load_config('process.yaml')
+    cm = cost_model_from_config(planner, cell, process.get('process.speed'))
     assert cm.setup_time == planner.get('cost.setup_time')
-    assert cm.tool_speed == planner.get('cost.tool_speed')
+    # the contact speed is the process parameters' (one source): the planner file has none
+    assert not planner.has('cost.tool_speed')
+    assert cm.tool_speed == process.get('process.speed') == 0.02
     assert cm.tool_width == pytest.approx(cell.get('tool.tip_diameter')
                                           * (1 - planner.get('cost.overlap')))
 
 
 def test_cost_config_errors_name_file_field_and_value():
-    cfg = Config({'cost': {'setup_time': 30.0, 'tool_speed': -2.0, 'overlap': 0.2,
-                           'reposition_time': 10.0, 'tip_diameter': 0.04}}, 'mine.yaml')
-    with pytest.raises(ConfigError, match=r"mine.yaml: field 'cost.tool_speed'.*-2.0"):
-        cost_model_from_config(cfg)
-    cfg.data['cost']['tool_speed'] = 0.05
+    cfg = Config({'cost': {'setup_time': 30.0, 'overlap': 1.2, 'reposition_time': 10.0,
+                           'tip_diameter': 0.04}}, 'mine.yaml')
+    with pytest.raises(ConfigError, match=r"mine.yaml: field 'cost.overlap'.*1.2"):
+        cost_model_from_config(cfg, None, 0.02)
+    cfg.data['cost']['overlap'] = 0.2
+    with pytest.raises(ValueError, match='tool_speed'):
+        cost_model_from_config(cfg, None, -2.0)
     del cfg.data['cost']['tip_diameter']
     with pytest.raises(ConfigError, match='tip_diameter'):
-        cost_model_from_config(cfg)
+        cost_model_from_config(cfg, None, 0.02)
 
 
 def test_first_cover_and_sequence_time_follow_the_assignment_rule():

@@ -6,14 +6,12 @@ import pytest
 from meshes import flat_grid
 from numpy.testing import assert_array_equal
 
-from cleaning_cell.core.geometry.stain import stain_for
+from cleaning_cell.configured import load_robot, pass_planner, settings_from_config, stain_for
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import invert, make_transform
 from cleaning_cell.core.kinematics.reachability import reachable_patches
 from cleaning_cell.core.kinematics.registry import make_reachability
-from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.paths.coverage import coverage_report, densify, footprint_visits
-from cleaning_cell.core.paths.pass_planner import PassPlanner, settings_from_config
 from cleaning_cell.core.paths.pass_sets import pass_patch_sets
 from cleaning_cell.core.paths.tool_path import tool_frames
 
@@ -112,7 +110,7 @@ def test_every_pass_covers_99_percent_of_its_target(name, cleaner):
     # setup-planning surfaces (Table II), and in Schwefel's valleys the 40 mm tool's body does
     # not fit (part surface up to 10 cm behind its face: test below)
     settings = dataclasses.replace(settings_from_config(), tool_side_depth=np.inf)
-    planner = PassPlanner(mesh, cleaner, settings)
+    planner = pass_planner(mesh, cleaner, settings)
     # the patches the setup planner would assign: same joint margin as the path IK
     reach = make_reachability(cleaner, 'fast', 10.0,
                               joint_margin=planner.settings.track.limit_margin)
@@ -143,9 +141,9 @@ def test_the_tool_body_does_not_fit_in_schwefels_valleys(cleaner):
     mesh = make_surface('schwefel')
     stained = np.flatnonzero(stain_for('schwefel', mesh) > 0)[::10]
     frames = tool_frames(mesh.face_centroids[stained], mesh.face_normals[stained], [1.0, 0, 0])
-    clear = PassPlanner(mesh, cleaner).tool_side_clear(frames)
+    clear = pass_planner(mesh, cleaner).tool_side_clear(frames)
     assert 0.1 < clear.mean() < 0.4               # most of the stain: the side would touch
     flat = make_surface('sine')                   # a gentle surface: the tool fits everywhere
     ids = np.flatnonzero(stain_for('sine', flat) > 0)[::10]
-    assert PassPlanner(flat, cleaner).tool_side_clear(
+    assert pass_planner(flat, cleaner).tool_side_clear(
         tool_frames(flat.face_centroids[ids], flat.face_normals[ids], [1.0, 0, 0])).all()

@@ -34,7 +34,7 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from cleaning_cell import conversions as cv  # noqa: E402
-from cleaning_cell.core.geometry.parts import build_part  # noqa: E402
+from cleaning_cell.configured import build_part, pass_planner  # noqa: E402
 from cleaning_cell.qos import COMMAND, LATCHED  # noqa: E402
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
@@ -391,14 +391,13 @@ def small_pass_plan():
     """One setup: stained triangles within 25 mm of a blob core the cleaner reaches."""
     from test_trajectory_node import SETUP  # noqa: PLC0415
 
+    from cleaning_cell.configured import load_robot  # noqa: PLC0415
     from cleaning_cell.core.geometry.transforms import make_transform  # noqa: PLC0415
-    from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
-    from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: PLC0415
     part = build_part(PART)
     mesh, stain = part.mesh, part.stain
     c = mesh.face_centroids
     T = make_transform(*SETUP)
-    planner = PassPlanner(mesh, load_robot('cleaner'))
+    planner = pass_planner(mesh, load_robot('cleaner'))
     for f in np.flatnonzero(stain == stain.max()):
         ids = np.flatnonzero((np.linalg.norm(c - c[f], axis=1) < 0.025) & (stain > 0))
         if planner.plan_pass(T, ids, 1, holder=None).ok:

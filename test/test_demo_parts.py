@@ -10,10 +10,10 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import build_part, demo_part_name, setup_planner
 from cleaning_cell.core.geometry.mesh import validate_mesh
-from cleaning_cell.core.geometry.parts import build_part, demo_part_name
 from cleaning_cell.core.geometry.stain import generate_stain, stain_stats
-from cleaning_cell.core.setups.setup_planning import SetupPlanner, part_from_stain
+from cleaning_cell.core.setups.setup_planning import part_from_stain
 
 MULTI, SPLATTER, SINGLE = 'demo_bowl', 'demo_bowl_splatter', 'demo_bowl_single'
 NEW = ('saddle_panel', 'elliptic_dome')
@@ -31,7 +31,7 @@ def get(parts, name):
 
 
 def plan(prepared):
-    planner = SetupPlanner.from_config(
+    planner = setup_planner(
         load_config('planner.yaml').section('setup_planner.ros__parameters'),
         load_config('cell.yaml'))
     t0 = time.perf_counter()

@@ -7,6 +7,7 @@ import pytest
 from test_collision import CELL, Q_CLEANER, Q_HOLDER, dish, tool_on_part
 
 from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.motion.collision import CellCollision
 from cleaning_cell.core.motion.free_motion import FreeMotionPlanner, FreeMotionSettings
 from cleaning_cell.core.motion.timing import check_limits, time_parameterise
@@ -196,9 +197,8 @@ def test_holder_setup_change(planner, cc):
 def test_executes_in_the_sim_cell(planner, mesh):
     """The SimCell runs the planned trajectories of both arms (its velocity and collision
     checks), and refuses the straight line through the dish."""
-    from cleaning_cell.sim.cell import SimCell
 
-    sim = SimCell.from_passes(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces)))
+    sim = sim_cell_from_passes(mesh.vertices, mesh.faces, np.zeros(len(mesh.faces)))
     try:
         names = sim.world.arms['cleaner'].joint_names
         q_holder = sim.world.joint_positions('holder')

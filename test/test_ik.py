@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import make_transform, rotation_angle
 from cleaning_cell.core.kinematics.ik import (
     fk_tcp,
@@ -12,7 +13,6 @@ from cleaning_cell.core.kinematics.ik import (
     solve_pose_ik,
     solve_tool_ik,
 )
-from cleaning_cell.core.kinematics.robots import load_robot
 
 
 @pytest.fixture(scope='module', params=['cleaner', 'puma560'])

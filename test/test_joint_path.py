@@ -5,10 +5,15 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from cleaning_cell.core.geometry.stain import stain_for
+from cleaning_cell.configured import (
+    grasp_from_config,
+    load_robot,
+    pass_planner,
+    settings_from_config,
+    stain_for,
+)
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import invert, make_transform
-from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.paths.joint_path import (
     PathIk,
     TrackSettings,
@@ -18,11 +23,6 @@ from cleaning_cell.core.paths.joint_path import (
     reachability_pair,
     retime_start,
     time_path,
-)
-from cleaning_cell.core.paths.pass_planner import (
-    PassPlanner,
-    grasp_from_config,
-    settings_from_config,
 )
 from cleaning_cell.core.paths.pass_sets import pass_patch_sets
 from cleaning_cell.core.paths.tool_path import SurfaceProjector
@@ -137,7 +137,7 @@ def test_every_waypoint_within_tilt_limits_and_step(name, cleaner):
     mesh = make_surface(name)
     stain = stain_for(name, mesh)
     T_wp = make_transform(PARTS[name])
-    planner = PassPlanner(mesh, cleaner)
+    planner = pass_planner(mesh, cleaner)
     s = planner.settings
     proj = SurfaceProjector(mesh)
     ids = np.flatnonzero(stain > 0)
@@ -180,7 +180,7 @@ def test_unreachable_patches_are_reported_by_id(cleaner):
     mesh = make_surface('demo_bowl')
     # reach alone (the tool-side check off: in this tilted pose it also refuses the few
     # waypoints the arm reaches, the tool's body would touch the wall beside them)
-    planner = PassPlanner(mesh, cleaner, dataclasses.replace(settings_from_config(),
+    planner = pass_planner(mesh, cleaner, dataclasses.replace(settings_from_config(),
                                                              tool_side_depth=np.inf))
     c = mesh.face_centroids
     target = np.flatnonzero(np.linalg.norm(c[:, :2] - [0.0, -0.05], axis=1) < 0.06)

@@ -19,7 +19,7 @@ from cleaning_cell.bridge.contact import (
     wrench_from_external_torques,
 )
 from cleaning_cell.config import load_config
-from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.configured import load_robot
 
 
 def test_pressing_force_adds_the_dead_band_back():

@@ -6,8 +6,8 @@ import pytest
 from render_scene import arm_clutter, blob_stain, make_bowl, random_part_pose, render_scene
 
 from cleaning_cell.config import Config, ConfigError
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.perception.camera_model import camera_from_config
 from cleaning_cell.core.perception.localisation import (
     LocalisationError,
     LocalisationParams,

@@ -8,10 +8,9 @@ from pathlib import Path
 import pytest
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.geometry.parts import build_part
+from cleaning_cell.configured import build_part, sim_cell_from_passes
 from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings
 from cleaning_cell.inprocess import InProcessCell
-from cleaning_cell.sim.cell import SimCell
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,7 +27,7 @@ def _raise(*args, **kwargs):
 def test_the_job_runs_with_ground_truth_accessors_that_raise(monkeypatch):
     prepared = build_part('demo_bowl_single')
     mesh = prepared.mesh
-    sim = SimCell.from_passes(mesh.vertices, mesh.faces, prepared.stain, load_config('cell.yaml'))
+    sim = sim_cell_from_passes(mesh.vertices, mesh.faces, prepared.stain, load_config('cell.yaml'))
     try:
         thickness0 = sim.thickness()
         cell = InProcessCell(mesh, sim)

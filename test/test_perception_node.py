@@ -26,9 +26,9 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.mesh import save_mesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform
-from cleaning_cell.core.perception.camera_model import camera_from_config
 from cleaning_cell.core.perception.localisation import LocalisationParams, localise, part_model
 from cleaning_cell.core.perception.triangle_passes import VisibilityParams, stain_from_frame
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR

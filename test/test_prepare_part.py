@@ -10,16 +10,15 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from cleaning_cell.core.geometry.mesh import MeshError, PartMesh, save_mesh
-from cleaning_cell.core.geometry.parts import (
+from cleaning_cell.configured import (
     build_part,
     demo_part_name,
-    load_prepared,
     node_part_mesh,
     part_names,
     prepare_part,
-    read_part_info,
 )
+from cleaning_cell.core.geometry.mesh import MeshError, PartMesh, save_mesh
+from cleaning_cell.core.geometry.parts import load_prepared, read_part_info
 from cleaning_cell.core.geometry.stain import count_components
 from cleaning_cell.core.geometry.surfaces import demo_bowl
 from cleaning_cell.tools.prepare_part import main

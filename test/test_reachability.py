@@ -6,6 +6,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from cleaning_cell.config import Config, load_config
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.core.kinematics.ik import fk_tcp, solve_tool_ik
 from cleaning_cell.core.kinematics.reach_iiwa import IiwaReachability, iiwa_geometry
@@ -17,7 +18,6 @@ from cleaning_cell.core.kinematics.reachability import (
     reachable_patches,
 )
 from cleaning_cell.core.kinematics.registry import make_reachability, reachability_from_config
-from cleaning_cell.core.kinematics.robots import load_robot
 
 TOL = 10.0
 

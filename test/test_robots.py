@@ -10,13 +10,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.kinematics.robots import (
-    iiwa_urdf_path,
-    load_robot,
-    puma560_urdf_path,
-    resolve_urdf,
-)
+from cleaning_cell.core.kinematics.robots import iiwa_urdf_path, puma560_urdf_path, resolve_urdf
 
 # Corke's mdl_puma560 (standard DH), the table the packaged URDF was written from.
 DH_A = [0, 0.4318, 0.0203, 0, 0, 0]

@@ -19,12 +19,9 @@ from visualization_msgs.msg import MarkerArray
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.geometry.parts import build_part
-from cleaning_cell.core.kinematics.robots import load_robot
+from cleaning_cell.configured import build_part, grasp_from_config, load_robot, setup_planner
 from cleaning_cell.core.motion.collision import CellCollision
-from cleaning_cell.core.paths.pass_planner import grasp_from_config
 from cleaning_cell.core.setups.setup_planning import (
-    SetupPlanner,
     make_contact_check,
     part_from_stain,
 )
@@ -43,7 +40,7 @@ def core_plan(part, overrides=None):
         group, key = name.split('.')
         data[group][key] = value
     cell = load_config('cell.yaml')
-    planner = SetupPlanner.from_config(Config(data, 'test'), cell)
+    planner = setup_planner(Config(data, 'test'), cell)
     if planner.settings.confirm_collision:      # as the node does: the cell's collision model
         grasp = grasp_from_config(cell)
         collision = CellCollision.from_config(cell, part.mesh.vertices, part.mesh.faces, grasp)

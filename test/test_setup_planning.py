@@ -198,10 +198,10 @@ def test_patch_reach_checks_all_three_vertices_in_the_base_frame():
 
 
 def test_patch_reach_matches_reachable_patches_for_a_real_arm():
+    from cleaning_cell.configured import load_robot
     from cleaning_cell.core.geometry.surfaces import make_surface
     from cleaning_cell.core.kinematics.reachability import reachable_patches
     from cleaning_cell.core.kinematics.registry import make_reachability
-    from cleaning_cell.core.kinematics.robots import load_robot
     robot = load_robot('iiwa')
     reach = make_reachability(robot, 'fast', 10.0)
     mesh = make_surface('schwefel')

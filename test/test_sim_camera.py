@@ -4,11 +4,11 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import apply, invert
 from cleaning_cell.core.perception.camera_model import project
 from cleaning_cell.sim.camera import Camera
-from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.stain_texture import StainTexture
 
 pytestmark = pytest.mark.slow
@@ -19,7 +19,7 @@ def cell():
     mesh = make_surface('demo_bowl')
     c = mesh.face_centroids
     passes = np.where(c[:, 0] > 0.05, 3, np.where(c[:, 0] < -0.05, 1, 0))
-    cell = SimCell.from_passes(mesh.vertices, mesh.faces, passes)
+    cell = sim_cell_from_passes(mesh.vertices, mesh.faces, passes)
     yield cell
     cell.close()
 

@@ -5,10 +5,10 @@ import open3d as o3d
 import pytest
 from processes import process
 
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import apply, invert, rotate
 from cleaning_cell.core.perception.camera_model import project
-from cleaning_cell.sim.cell import SimCell
 
 pytestmark = pytest.mark.slow
 
@@ -25,7 +25,7 @@ def mesh():
 def cell(mesh):
     passes = np.where(np.linalg.norm(mesh.face_centroids[:, :2] - STAIN_CENTRE, axis=1)
                       < STAIN_RADIUS, 1, 0)
-    c = SimCell.from_passes(mesh.vertices, mesh.faces, passes)
+    c = sim_cell_from_passes(mesh.vertices, mesh.faces, passes)
     yield c
     c.close()
 

@@ -5,8 +5,8 @@ import pytest
 from processes import process
 
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
-from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import MotionSettings, RefusedError, canonical_trajectory
 
 pytestmark = pytest.mark.slow
@@ -24,14 +24,14 @@ def mesh():
 def cell(mesh):
     c = mesh.face_centroids
     passes = np.where(np.linalg.norm(c[:, :2] - [0.08, 0.0], axis=1) < 0.04, 1, 0)
-    cell = SimCell.from_passes(mesh.vertices, mesh.faces, passes)
+    cell = sim_cell_from_passes(mesh.vertices, mesh.faces, passes)
     yield cell
     cell.close()
 
 
 @pytest.fixture
 def settings():
-    return MotionSettings.from_config(load_config('sim.yaml'))
+    return MotionSettings.from_config(load_config('sim.yaml'), load_config('trajectory.yaml'))
 
 
 def check(settings, names, times, positions):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from processes import process
 
+from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
-from cleaning_cell.sim.cell import SimCell, StateFileError
+from cleaning_cell.sim.cell import StateFileError
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +32,7 @@ def used_cell(mesh):
     """A cell after a contact path (paint abraded) and a holder move; its state saved."""
     from test_sim_cell import path_on_part  # noqa: PLC0415
 
-    cell = SimCell.from_passes(mesh.vertices, mesh.faces, stained(mesh))
+    cell = sim_cell_from_passes(mesh.vertices, mesh.faces, stained(mesh))
     q_c0 = cell.joint_positions('cleaner')
     poses, _ = path_on_part(mesh, cell.part_pose(), np.linspace(0.05, 0.11, 21), 0.0)
     h0 = cell.thickness()
@@ -55,7 +56,7 @@ def test_state_round_trip(used_cell, mesh, tmp_path):
     print(f'state write: {write_time * 1000:.1f} ms for {len(mesh.faces)} triangles')
     assert write_time < 1.0
     assert sorted(os.listdir(tmp_path)) == ['cell_state.npz']   # no temp file left behind
-    fresh = SimCell.from_passes(mesh.vertices, mesh.faces, stained(mesh))
+    fresh = sim_cell_from_passes(mesh.vertices, mesh.faces, stained(mesh))
     try:
         assert not np.array_equal(fresh.thickness(), used_cell.thickness())
         summary = fresh.load_state(path)
@@ -79,7 +80,7 @@ def test_foreign_and_corrupt_state_files_are_refused(used_cell, mesh, tmp_path):
     used_cell.save_state(path)
     other = mesh.vertices.copy()
     other[0] += 0.001                                   # same triangle count, another mesh
-    cell = SimCell.from_passes(other, mesh.faces, stained(mesh))
+    cell = sim_cell_from_passes(other, mesh.faces, stained(mesh))
     try:
         h, q = cell.thickness(), cell.joint_positions('holder')
         with pytest.raises(StateFileError, match=r'state.npz: for another part \(mesh hash'):
@@ -153,12 +154,12 @@ def test_driver_restarted_after_sigkill_keeps_paint_and_joints(probe, tmp_path):
     import signal  # noqa: PLC0415
 
     from cleaning_cell import conversions as cv  # noqa: PLC0415
-    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
 
     # a used cell of the driver's part, without ROS: half its paint gone, the holder turned
     state = tmp_path / 'cell_state.npz'
     part = build_part(demo_part_name())
-    with SimCell.from_passes(part.mesh.vertices, part.mesh.faces, part.stain) as cell:
+    with sim_cell_from_passes(part.mesh.vertices, part.mesh.faces, part.stain) as cell:
         painted = np.flatnonzero(cell.stain.thickness > 0)
         assert painted.size > 10
         cell.stain.thickness[painted[::2]] *= 0.25

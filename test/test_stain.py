@@ -6,12 +6,12 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import stain_for
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.stain import (
     count_components,
     generate_stain,
     generate_stain_blobs,
-    stain_for,
     stain_stats,
 )
 from cleaning_cell.core.geometry.surfaces import demo_bowl, schwefel_surface

@@ -5,11 +5,10 @@ from meshes import flat_grid
 from numpy.testing import assert_allclose, assert_array_equal
 from processes import process
 
+from cleaning_cell.configured import load_robot, pass_planner
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.kinematics.robots import load_robot
-from cleaning_cell.core.paths.pass_planner import PassPlanner
 from cleaning_cell.core.paths.raster import RasterLine
 from cleaning_cell.core.paths.tool_path import (
     SurfaceProjector,
@@ -169,7 +168,8 @@ def test_transit_over_a_convex_bump_keeps_clear_of_the_surface():
 
 @pytest.fixture(scope='module')
 def bowl_planner():
-    return make_surface('demo_bowl'), PassPlanner(make_surface('demo_bowl'), load_robot('cleaner'))
+    mesh = make_surface('demo_bowl')
+    return mesh, pass_planner(mesh, load_robot('cleaner'))
 
 
 def test_two_disjoint_islands_give_two_segments_and_one_reposition(bowl_planner):
@@ -234,7 +234,7 @@ def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
     frames = tool_frames(np.stack([xs, np.zeros(6), np.zeros(6)], 1), np.tile([0, 0, 1.0], (6, 1)),
                          [1.0, 0.0, 0.0])
     assert_allclose(frames[:, :3, 0], np.tile([1.0, 0, 0], (6, 1)))  # x (the overlay) at the wall
-    planner = PassPlanner(mesh, load_robot('cleaner'))
+    planner = pass_planner(mesh, load_robot('cleaner'))
     s = planner.settings
     assert (s.tool_radius, s.tool_side_margin, s.tool_side_depth) == (0.02, 0.001, 0.005)
     # radius 20 mm + 1 mm margin, the tool also shifted 4 mm (20 N / 5000 N/m) along x both
@@ -242,7 +242,7 @@ def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
     assert planner.tool_side_clear(frames).tolist() == [True, True, True, False, False, False]
     turned = frames @ make_transform((0, 0, 0), (0, 0, np.pi / 2))   # the overlay along the wall
     assert planner.tool_side_clear(turned).tolist() == [True, True, True, True, False, False]
-    calm = PassPlanner(mesh, load_robot('cleaner'),
+    calm = pass_planner(mesh, load_robot('cleaner'),
                        process=process(oscillation='none', amplitude_x=0.0,
                                                  amplitude_y=0.0))
     assert calm.tool_side_clear(frames).tolist() == [True, True, True, True, False, False]
@@ -250,7 +250,7 @@ def test_tool_side_check_keeps_the_tool_body_off_a_wall_beside_the_footprint():
 
 def test_tool_side_check_between_waypoints_marks_both_neighbours():
     mesh = _floor_and_wall()
-    planner = PassPlanner(mesh, load_robot('cleaner'))
+    planner = pass_planner(mesh, load_robot('cleaner'))
     # waypoints 1 cm apart along x towards the wall: 0.064 and 0.074 are clear themselves,
     # the point half-way (0.069 + 4 mm overlay + 21 mm = 0.094) is clear too; 0.074 -> 0.084:
     # 0.079 + 25 mm reaches past the wall at 0.10, so both 0.074 and 0.084 fail

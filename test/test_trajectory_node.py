@@ -22,6 +22,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from cleaning_cell import conversions as cv  # noqa: E402
+from cleaning_cell.configured import pass_planner  # noqa: E402
 from cleaning_cell.qos import COMMAND, LATCHED  # noqa: E402
 
 pytestmark = pytest.mark.graph
@@ -103,10 +104,8 @@ if __name__ == '__main__':
 
 from graph_utils import NodeProcess, wait_for  # noqa: E402
 
-from cleaning_cell.core.geometry.parts import build_part  # noqa: E402
+from cleaning_cell.configured import build_part, load_robot  # noqa: E402
 from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
-from cleaning_cell.core.kinematics.robots import load_robot  # noqa: E402
-from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: E402
 
 
 @pytest.fixture(scope='module')
@@ -116,7 +115,7 @@ def small_plan():
     mesh, stain = part.mesh, part.stain
     c = mesh.face_centroids
     T = make_transform(*SETUP)
-    planner = PassPlanner(mesh, load_robot('cleaner'))
+    planner = pass_planner(mesh, load_robot('cleaner'))
     for f in np.flatnonzero(stain == stain.max()):        # a blob core the cleaner reaches
         ids = np.flatnonzero((np.linalg.norm(c - c[f], axis=1) < 0.025) & (stain > 0))
         expected = planner.plan_pass(T, ids, 1, holder=None)

@@ -6,12 +6,9 @@ import numpy as np
 import pytest
 from render_scene import arm_clutter, blob_stain, facing_pose, make_bowl, render_scene
 
+from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.transforms import apply, invert, make_transform
-from cleaning_cell.core.perception.camera_model import (
-    camera_from_config,
-    camera_pose_from_eye_target,
-    project,
-)
+from cleaning_cell.core.perception.camera_model import camera_pose_from_eye_target, project
 from cleaning_cell.core.perception.localisation import localise, part_model
 from cleaning_cell.core.perception.triangle_passes import (
     MeshProjector,

@@ -104,7 +104,7 @@ def _record(path: Path, mesh) -> None:
 
 @pytest.fixture(scope='module')
 def job_folder(tmp_path_factory):
-    from cleaning_cell.core.geometry.parts import node_part_mesh
+    from cleaning_cell.configured import node_part_mesh
     from cleaning_cell.report import summarise, write_report
 
     out = tmp_path_factory.mktemp('web_report') / 'report'

@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import ConfigError, load_config
-from cleaning_cell.core.geometry.parts import demo_part_name
+from cleaning_cell.configured import demo_part_name
 from cleaning_cell.core.geometry.transforms import rotation_angle
 from cleaning_cell.core.job.sequencer import (
     JobError,

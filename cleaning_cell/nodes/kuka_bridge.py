@@ -59,8 +59,9 @@ from cleaning_cell.bridge.contact import (
     wrench_from_external_torques,
 )
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import invert, make_transform
-from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.core.paths.oscillation import (
     PROCESS_LIMITS,
     ProcessParameters,
@@ -278,11 +279,8 @@ class KukaBridge(DriverCommands, Node):
         return ProcessParameters(**values)
 
     def _load_part(self) -> None:
-        from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
-            build_part,
-            demo_part_name,
-            load_prepared,
-        )
+        from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import load_prepared  # noqa: PLC0415
 
         folder = self.get_parameter('part_folder').value
         if folder:
@@ -293,10 +291,11 @@ class KukaBridge(DriverCommands, Node):
 
     def _motion_settings(self) -> MotionSettings:
         """The contract's motion limits (the numbers sim_driver reads from sim.yaml; the
-        approach distance is trajectory.yaml motion.clearance, one source for planner and
-        driver)."""
-        clearance = load_config('trajectory.yaml').get_float('motion.clearance', lo=0.0,
-                                                             hi=0.5)
+        approach distance and speed are trajectory.yaml motion.clearance and
+        motion.approach_speed, one source for planner and driver)."""
+        traj = load_config('trajectory.yaml')
+        clearance = traj.get_float('motion.clearance', lo=1e-3, hi=0.5)
+        approach_speed = traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0)
         return MotionSettings(
             dt=self.dt, drive='kinematic', motor_gain=1.0, realtime=True, collision_every=1,
             velocity_tolerance=1.02, start_tolerance=0.02, ik_position_tol=5e-4,
@@ -304,12 +303,12 @@ class KukaBridge(DriverCommands, Node):
             face_band=0.006, damage_force_limit=float(self.get_parameter(
                 'part_force_limit').value),
             surface_tolerance=0.005, max_tilt=math.radians(25.0), max_contact_speed=0.5,
-            approach_distance=clearance, approach_speed=0.05, free_speed_scale=0.5,
+            approach_distance=clearance, approach_speed=approach_speed, free_speed_scale=0.5,
             contact_start_tolerance=0.002)
 
     def _path_ik(self):
+        from cleaning_cell.configured import settings_from_config  # noqa: PLC0415
         from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
-        from cleaning_cell.core.paths.pass_planner import settings_from_config  # noqa: PLC0415
 
         track = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg).track
         return PathIk(self.links['cleaner'].robot, track)

@@ -25,8 +25,8 @@ from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import ConfigError, load_config
+from cleaning_cell.configured import node_part_mesh
 from cleaning_cell.core.geometry.mesh import MeshError, PartMesh
-from cleaning_cell.core.geometry.parts import node_part_mesh
 from cleaning_cell.core.perception.localisation import LocalisationError
 from cleaning_cell.core.perception.observation import ObserverStateError, StainObserver
 from cleaning_cell.core.perception.stain_segmentation import SegmentationError, overlay

@@ -35,8 +35,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.configured import node_part_mesh
 from cleaning_cell.core.geometry.mesh import MeshError  # open3d loaded before the node exists
-from cleaning_cell.core.geometry.parts import node_part_mesh
+from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.core.setups.cost_model import cost_model_from_config
 from cleaning_cell.core.setups.setup_planning import (
     Part,
@@ -56,7 +57,6 @@ STARTUP_ONLY = {'part', 'part_folder', 'mesh_file'}
 # name: (description, lo, hi) of the numeric parameters; the rest: description only
 RANGES = {
     'cost.setup_time': ('s, t_s: changing the part pose', 0.0, 1e5),
-    'cost.tool_speed': ('m/s, sweep speed in contact', 1e-4, 2.0),
     'cost.overlap': ('fraction of the tip width shared by adjacent raster lines', 0.0, 0.95),
     'cost.reposition_time': ('s per pass: approach, retract, jumps', 0.0, 1e4),
     'sampling.fine_step': ('m, fine grid step along translation axes', 1e-4, 10.0),
@@ -144,11 +144,11 @@ def _descriptor(name: str, value) -> ParameterDescriptor:
     return d
 
 
-def check_planner_config(cfg: Config) -> None:
+def check_planner_config(cfg: Config, cell: Config, tool_speed: float) -> None:
     """Raise ConfigError naming the field if the planner configuration is invalid."""
     space = setup_space_from_config(cfg)
     settings = settings_from_config(cfg)
-    cost_model_from_config(cfg, load_config('cell.yaml'))
+    cost_model_from_config(cfg, cell, tool_speed)
     if settings.sampler == 'hierarchical' and len(settings.coarse_counts) != space.dim:
         raise ConfigError(f'{cfg.source}: field \'sampling.coarse_counts\': needs {space.dim} '
                           f'values ({", ".join(space.names)}), got {list(settings.coarse_counts)}')
@@ -165,14 +165,19 @@ class SetupPlannerNode(Node):
         super().__init__('setup_planner')
         self.declare_parameter('config_file', 'planner.yaml', ParameterDescriptor(
             description='planner YAML giving the parameter defaults (name in config/ or a path)'))
+        self.declare_parameter('process_file', 'process.yaml', ParameterDescriptor(
+            description='process parameters (name in config/ or a path): the cost model '
+                        'sweeps at their speed', read_only=True))
         defaults = load_config(self.get_parameter('config_file').value).section(SECTION)
+        self.tool_speed = process_from_config(
+            load_config(self.get_parameter('process_file').value)).speed
         self._names = []
         for name, value in _flatten(defaults.data).items():
             self._declare(name, value)
             self._names.append(name)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.cell = load_config('cell.yaml')
-        check_planner_config(self._config())          # the file itself must be valid
+        check_planner_config(self._config(), self.cell, self.tool_speed)   # the file itself
         self.mesh = self._load_mesh()
 
         self._lock = threading.Lock()
@@ -243,7 +248,7 @@ class SetupPlannerNode(Node):
                                            reason=f'{p.name} is read at start-up only')
             changes[p.name] = p.value
         try:
-            check_planner_config(self._config(changes))
+            check_planner_config(self._config(changes), self.cell, self.tool_speed)
         except (ConfigError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
@@ -262,7 +267,7 @@ class SetupPlannerNode(Node):
     def _get_planner(self) -> SetupPlanner:
         with self._lock:
             if self._planner is None:
-                planner = SetupPlanner.from_config(self._config(), self.cell)
+                planner = SetupPlanner.from_config(self._config(), self.cell, self.tool_speed)
                 planner.cancelled = self._closing.is_set
                 if planner.settings.confirm_collision:     # the cell's collision model
                     planner.contact_check = self._contact_check()
@@ -272,9 +277,11 @@ class SetupPlannerNode(Node):
     def _contact_check(self):
         """The exact check's collision test (core/setups/setup_planning.make_contact_check) on the
         cell's collision model with this part on the holder at cell.yaml's grasp."""
-        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.configured import (  # noqa: PLC0415
+            grasp_from_config,
+            load_robot,
+        )
         from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
-        from cleaning_cell.core.paths.pass_planner import grasp_from_config  # noqa: PLC0415
         from cleaning_cell.inprocess import CONTACT_MARGIN  # noqa: PLC0415
 
         grasp = grasp_from_config(self.cell)

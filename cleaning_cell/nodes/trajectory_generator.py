@@ -55,10 +55,16 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.core.geometry.parts import build_part, demo_part_name, load_prepared
+from cleaning_cell.configured import (
+    build_part,
+    demo_part_name,
+    grasp_from_config,
+    load_robot,
+    settings_from_config,
+)
+from cleaning_cell.core.geometry.parts import load_prepared
 from cleaning_cell.core.geometry.transforms import invert, rotation_angle
 from cleaning_cell.core.job.executor import PassExecutor
-from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
@@ -67,13 +73,7 @@ from cleaning_cell.core.paths.oscillation import (
     process_from_config,
     validate_process,
 )
-from cleaning_cell.core.paths.pass_planner import (
-    PassPlan,
-    PassPlanner,
-    arm_velocity_limits,
-    grasp_from_config,
-    settings_from_config,
-)
+from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner, arm_velocity_limits
 from cleaning_cell.core.paths.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError

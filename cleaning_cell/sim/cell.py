@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
 from cleaning_cell.files import atomic_write
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
@@ -74,13 +74,15 @@ class SimCell:
         vertices: (V, 3) part mesh in the part frame, metres.
         faces: (F, 3) vertex indices.
         thickness: (F,) initial stain thickness, metres (e.g. passes * part.layer_thickness).
-        cell, sim: cell.yaml and sim.yaml (loaded by default).
+        cell, sim, traj: cell.yaml, sim.yaml and trajectory.yaml (``traj``: the contact
+            path's approach/retract along the tool axis, ``motion.clearance`` at
+            ``motion.approach_speed``, the distance the planner plans with, and the path IK;
+            ``cleaning_cell.configured.sim_cell`` loads the three).
     """
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike,
-                 cell: Config | None = None, sim: Config | None = None):
-        self.cell = cell if cell is not None else load_config('cell.yaml')
-        self.sim = sim if sim is not None else load_config('sim.yaml')
+                 cell: Config, sim: Config, traj: Config):
+        self.cell, self.sim, self.traj = cell, sim, traj
         self.lock = threading.RLock()
         self.part_hash = mesh_hash(vertices, faces)
         self.world = SimWorld(self.cell, self.sim, vertices, faces, thickness)
@@ -92,12 +94,11 @@ class SimCell:
 
     @classmethod
     def from_passes(cls, vertices: ArrayLike, faces: ArrayLike, passes: ArrayLike,
-                    cell: Config | None = None, sim: Config | None = None) -> SimCell:
+                    cell: Config, sim: Config, traj: Config) -> SimCell:
         """A cell whose stain is ``passes`` (F,) paint layers per triangle (layer thickness from
         sim.yaml ``part.layer_thickness``)."""
-        sim = sim if sim is not None else load_config('sim.yaml')
         layer = sim.get_float('part.layer_thickness', lo=1e-9, hi=1e-2)
-        return cls(vertices, faces, np.asarray(passes, float) * layer, cell, sim)
+        return cls(vertices, faces, np.asarray(passes, float) * layer, cell, sim, traj)
 
     @property
     def layer_thickness(self) -> float:
@@ -111,7 +112,7 @@ class SimCell:
         self.world.arms[arm].joint_names = [f'{prefix}{i}' for i in range(1, 8)]
 
     def _setup(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike) -> None:
-        self.settings = MotionSettings.from_config(self.sim)
+        self.settings = MotionSettings.from_config(self.sim, self.traj)
         self.robots: dict[str, RobotModel] = {a: load_robot(a, self.cell) for a in ARMS}
         self.runner = Runner(self.world, self.settings, guard=lambda: self.lock)
         # the controller follows a contact path with the cell's own path IK (the settings the
@@ -121,7 +122,7 @@ class SimCell:
             from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
             from cleaning_cell.core.paths.pass_planner import settings_from_config  # noqa: PLC0415
 
-            track = settings_from_config(load_config('trajectory.yaml'), self.cell).track
+            track = settings_from_config(self.traj, self.cell).track
             self.path_ik = PathIk(self.robots['cleaner'], track)
         self.camera = Camera.from_config(self.cell, self.sim)
         centroids, normals, self.face_areas = face_geometry(vertices, faces)

@@ -37,7 +37,10 @@ MotionResult = CommandResult
 
 @dataclass(frozen=True)
 class MotionSettings:
-    """Motion constants of sim.yaml (see the file for units and meaning)."""
+    """Motion constants of sim.yaml (see the file for units and meaning); the approach and
+    retract of a contact path (``approach_distance`` m at ``approach_speed`` m/s along the tool
+    axis) are trajectory.yaml's ``motion.clearance`` and ``motion.approach_speed``: the
+    planner's lead-in and lead-out, one source for planner and driver."""
 
     dt: float
     drive: str
@@ -63,7 +66,7 @@ class MotionSettings:
     leave_deepen_tolerance: float = 0.001
 
     @classmethod
-    def from_config(cls, sim: Config) -> MotionSettings:
+    def from_config(cls, sim: Config, traj: Config) -> MotionSettings:
         return cls(
             dt=sim.get_float('physics.dt', lo=1e-4, hi=0.05),
             drive=sim.get_str('physics.drive', choices=('motors', 'kinematic')),
@@ -82,8 +85,8 @@ class MotionSettings:
             surface_tolerance=sim.get_float('contact.surface_tolerance', lo=0.0, hi=0.1),
             max_tilt=math.radians(sim.get_float('contact.max_tilt_deg', lo=0.0, hi=90.0)),
             max_contact_speed=sim.get_float('contact.max_speed', lo=1e-3, hi=5.0),
-            approach_distance=sim.get_float('contact.approach_distance', lo=0.0, hi=0.5),
-            approach_speed=sim.get_float('contact.approach_speed', lo=1e-3, hi=1.0),
+            approach_distance=traj.get_float('motion.clearance', lo=1e-3, hi=0.5),
+            approach_speed=traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0),
             free_speed_scale=sim.get_float('contact.free_speed_scale', lo=0.01, hi=1.0),
             contact_start_tolerance=sim.get_float('contact.start_tolerance', lo=0.0, hi=0.1),
             leave_distance=sim.get_float('arms.leave_distance', 0.05, lo=0.0, hi=1.0),

@@ -41,11 +41,8 @@ class FakeCamera(Node):
             self.declare_parameter(f'{arm}.namespace', f'lbr_{arm}', d(read_only=True))
             self.declare_parameter(f'{arm}.joint_prefix', '', d(
                 description='empty: <ns>_A', read_only=True))
-        from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
-            build_part,
-            demo_part_name,
-            load_prepared,
-        )
+        from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import load_prepared  # noqa: PLC0415
         from cleaning_cell.sim.camera import Camera  # noqa: PLC0415
         from cleaning_cell.sim.world import SimWorld  # noqa: PLC0415
         folder = self.get_parameter('part_folder').value

@@ -47,8 +47,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
+from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.nodes.node_main import StartupError, run_node
 
 ARMS = ('holder', 'cleaner')
@@ -205,11 +206,8 @@ class FakeLbr(Node):
     def _load_part(self) -> None:
         import open3d as o3d  # noqa: PLC0415
 
-        from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
-            build_part,
-            demo_part_name,
-            load_prepared,
-        )
+        from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+        from cleaning_cell.core.geometry.parts import load_prepared  # noqa: PLC0415
         folder = self.get_parameter('part_folder').value
         if folder:
             mesh, stain = load_prepared(folder)

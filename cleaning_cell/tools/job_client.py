@@ -149,11 +149,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def write(out: Path, folder: Path, part: str | None, images, lines, wall: float, say) -> int:
     """The report from the saved job state; 0 clean, 1 stopped early."""
-    from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
-        build_part,
-        demo_part_name,
-        load_prepared_part,
-    )
+    from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import load_prepared_part  # noqa: PLC0415
     from cleaning_cell.core.job.sequencer import JobStore  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
 

@@ -51,14 +51,16 @@ class InProcessCoupon:
     """A CouponCell over an in-process SimCell and StainObserver (tests, benchmarks)."""
 
     def __init__(self, part: str = 'test_coupon'):
-        from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
-        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
+        from cleaning_cell.configured import (  # noqa: PLC0415
+            build_part,
+            load_robot,
+            sim_cell_from_passes,
+        )
         from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
-        from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
 
         pp = build_part(part)
         self.mesh = pp.mesh
-        self.sim = SimCell.from_passes(pp.mesh.vertices, pp.mesh.faces, pp.stain)
+        self.sim = sim_cell_from_passes(pp.mesh.vertices, pp.mesh.faces, pp.stain)
         self._paint = self.sim.thickness()
         cell = load_config('cell.yaml')
         self.observer = StainObserver.from_config(pp.mesh, load_config('perception.yaml'), cell)
@@ -284,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ParameterSpaceError, CampaignError, TypeError) as exc:
         print(f'learn_parameters: {exc}', file=sys.stderr)
         return 2
-    from cleaning_cell.core.geometry.parts import build_part  # noqa: PLC0415
+    from cleaning_cell.configured import build_part  # noqa: PLC0415
 
     mesh = build_part(lc.part).mesh
     if args.cell == 'inprocess':

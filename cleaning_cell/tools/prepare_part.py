@@ -20,13 +20,9 @@ import time
 import numpy as np
 
 from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.configured import prepare_part, setup_planner
 from cleaning_cell.core.geometry.mesh import MeshError, PartMesh
-from cleaning_cell.core.geometry.parts import (
-    MAX_FACES,
-    PreparedPart,
-    load_prepared_part,
-    prepare_part,
-)
+from cleaning_cell.core.geometry.parts import MAX_FACES, PreparedPart, load_prepared_part
 
 
 def cell_fit_problems(mesh: PartMesh, views: int = 1, cell: Config | None = None) -> list[str]:
@@ -63,14 +59,14 @@ def cell_reach(mesh: PartMesh, planner: Config | None = None, cell: Config | Non
     faces spread over the part (every k-th) that some setup of the planner's space reaches
     with the tool axis near the normal, the holder presenting it (the setup planner's own
     sampling, stopped after ``time_limit`` s). Returns (fraction, setups evaluated)."""
-    from cleaning_cell.core.setups.setup_planning import Part, SetupPlanner  # noqa: PLC0415
+    from cleaning_cell.core.setups.setup_planning import Part  # noqa: PLC0415
 
     cell = cell if cell is not None else load_config('cell.yaml')
     if planner is None:
         planner = load_config('planner.yaml').section('setup_planner.ros__parameters')
     ids = np.unique(np.linspace(0, mesh.n_faces - 1, min(n_faces, mesh.n_faces)).astype(int))
     part = Part(mesh, ids, np.ones(ids.size, np.int64), np.asarray(mesh.face_areas)[ids])
-    pl = SetupPlanner.from_config(planner, cell)
+    pl = setup_planner(planner, cell)
     cands = pl.candidates_for(part, time.perf_counter() + time_limit)
     return float(cands.covered.mean()) if ids.size else 0.0, int(cands.n_rfc)
 

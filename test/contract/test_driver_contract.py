@@ -20,11 +20,8 @@ ARMS = ('holder', 'cleaner')
 
 def part_mesh():
     """The part the driver holds: $CLEANING_CELL_PART_FOLDER (prepared) or the demo part."""
-    from cleaning_cell.core.geometry.parts import (  # noqa: PLC0415
-        build_part,
-        demo_part_name,
-        load_prepared,
-    )
+    from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.core.geometry.parts import load_prepared  # noqa: PLC0415
 
     folder = os.environ.get('CLEANING_CELL_PART_FOLDER')
     if folder:

@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow,
 
 
 def test_ground_truth_stain_and_part_pose(driver):
-    from cleaning_cell.core.geometry.parts import build_part, demo_part_name  # noqa: PLC0415
+    from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
 
     _, probe = driver
     got = []

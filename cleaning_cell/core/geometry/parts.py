@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import (
     MeshError,
     PartMesh,
@@ -50,23 +50,24 @@ class PreparedPart:
     folder: Path | None = None
 
 
-def part_names(config: str | os.PathLike = 'parts.yaml') -> list[str]:
-    """Names of the parts in ``config`` (``parts:`` keys)."""
-    return sorted(load_config(config).section('parts').data)
+def part_names(cfg: Config) -> list[str]:
+    """Names of the parts in the parts config ``cfg`` (``parts:`` keys)."""
+    return sorted(cfg.section('parts').data)
 
 
-def demo_part_name(config: str | os.PathLike = 'parts.yaml') -> str:
-    """The ``demo_part`` entry of ``config`` (the main job's built-in part)."""
-    cfg = load_config(config)
+def demo_part_name(cfg: Config) -> str:
+    """The ``demo_part`` entry of the parts config ``cfg`` (the main job's built-in part)."""
     return cfg.get_str('demo_part', choices=sorted(cfg.section('parts').data))
 
 
-def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
+def build_part(part: str, cfg: Config, *, tip_area: float,
                max_face_area: float | None = None, stain_faces: int | None = None,
                seed: int | None = None, n_blobs: int | None = None,
                max_passes: int | None = None, max_faces: int = MAX_FACES,
                progress: Progress | None = None) -> PreparedPart:
-    """Build part ``part`` of ``config`` in memory (no files); keyword arguments override it.
+    """Build part ``part`` of the parts config ``cfg`` (parts.yaml) in memory; keyword
+    arguments override it. ``tip_area`` (m^2, :func:`tip_area` of cell.yaml) bounds the faces
+    of a ``mesh:`` entry without its own ``max_face_area``.
 
     A part is either ``generator:`` (+ ``params``) of core.geometry.surfaces, or ``mesh:`` a file
     (STL/OBJ/PLY; a relative path is taken from the parts YAML's folder) with ``scale`` (metres
@@ -80,7 +81,6 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
         ValueError: a bad override, more than ``max_faces`` faces, or a stain that does not
             fit the mesh.
     """
-    cfg = load_config(config)
     parts = cfg.section('parts')
     if part not in parts.data:
         known = ', '.join(sorted(parts.data))
@@ -90,8 +90,8 @@ def build_part(part: str, config: str | os.PathLike = 'parts.yaml', *,
         raise ConfigError(f'{spec.source}: give either \'generator\' or \'mesh\', not both')
     if spec.has('mesh'):
         return _with_views(spec, _build_mesh_entry(
-            part, spec, Path(cfg.source).parent, max_face_area, stain_faces, seed, n_blobs,
-            max_passes, max_faces, progress))
+            part, spec, Path(cfg.source).parent, tip_area, max_face_area, stain_faces, seed,
+            n_blobs, max_passes, max_faces, progress))
     if not spec.has('generator'):
         raise ConfigError(f'{spec.source}: field \'generator\': missing (or give \'mesh\': '
                           'a mesh file, with \'scale\')')
@@ -129,10 +129,12 @@ def _with_views(spec: Config, prepared: PreparedPart) -> PreparedPart:
     return prepared
 
 
-def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
+def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '', *,
+                   parts: Config, tip_area: float) -> PartMesh:
     """The part mesh a node works on, by its parameters, first that is set: a prepared folder's
-    mesh.ply, a mesh file, or the parts.yaml part (default the demo part) built exactly as
-    :func:`build_part` builds it for the driver (same triangle order; the stain is not read).
+    mesh.ply, a mesh file, or the part of the parts config ``parts`` (default its demo part)
+    built exactly as :func:`build_part` builds it for the driver (same triangle order; the
+    stain is not read; ``tip_area`` as there).
 
     Every source goes through :func:`check_part_mesh` (NaN, size, degenerate faces,
     winding, faces wound inwards).
@@ -144,7 +146,7 @@ def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -
         return load_prepared_mesh(part_folder)
     if mesh_file:
         return load_part_mesh(mesh_file)
-    return build_part(part or demo_part_name()).mesh
+    return build_part(part or demo_part_name(parts), parts, tip_area=tip_area).mesh
 
 
 def check_part_mesh(mesh: PartMesh, source: str, fix_orientation: bool = False
@@ -193,14 +195,15 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
                  max_face_area: float | None = None, stain_faces: int | None = None,
                  seed: int | None = None, n_blobs: int | None = None,
                  max_passes: int | None = None, scale: float = 1.0,
-                 config: str | os.PathLike = 'parts.yaml', force: bool = False,
+                 parts: Config | None = None, tip_area: float, force: bool = False,
                  max_faces: int = MAX_FACES, progress: Progress | None = None,
                  check: Callable[[PreparedPart], None] | None = None) -> PreparedPart:
     """Prepare a part and write ``<out>/<name>/{mesh.ply, stain.npy, part.json}``.
 
-    Either ``part`` (a name in ``config``; overrides as in :func:`build_part`) or ``mesh_path``
-    (an STL/OBJ/PLY in metres, or in other units with ``scale`` metres per file unit;
-    ``max_face_area`` defaults to the tool tip area pi d^2 / 4 of cell.yaml, ``stain_faces`` to
+    Either ``part`` (a name in the parts config ``parts``; overrides as in :func:`build_part`)
+    or ``mesh_path`` (an STL/OBJ/PLY in metres, or in other units with ``scale`` metres per file
+    unit; ``max_face_area`` defaults to ``tip_area``, the tool tip area pi d^2 / 4 of cell.yaml
+    (:func:`tip_area`), ``stain_faces`` to
     6.4 % of the faces, ``seed`` to 0).
 
     An existing, non-empty ``<out>/<name>`` is refused before any work unless ``force``; a mesh
@@ -221,12 +224,14 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
         raise ValueError(f'{target}: already exists (a part prepared before?); use --force to '
                          'overwrite it, or another --out / --name')
     if part is not None:
-        prepared = build_part(part, config, max_face_area=max_face_area,
+        if parts is None:
+            raise ValueError('a part name needs the parts config')
+        prepared = build_part(part, parts, tip_area=tip_area, max_face_area=max_face_area,
                               stain_faces=stain_faces, seed=seed, n_blobs=n_blobs,
                               max_passes=max_passes, max_faces=max_faces, progress=progress)
     else:
-        prepared = _prepare_file(Path(mesh_path), label, max_face_area, stain_faces, seed,
-                                 n_blobs, max_passes, scale, max_faces, progress)
+        prepared = _prepare_file(Path(mesh_path), label, tip_area, max_face_area, stain_faces,
+                                 seed, n_blobs, max_passes, scale, max_faces, progress)
     if check is not None:
         check(prepared)
     return write_prepared(prepared, target, label)
@@ -329,9 +334,9 @@ def _stain_spec(spec: Config | None, stain_faces: int | None, seed: int | None,
             'max_passes': pick('max_passes', max_passes, 3, 1, 127)}
 
 
-def _tip_area() -> float:
+def tip_area(cell: Config) -> float:
     """m^2, the tool tip area pi d^2 / 4 of cell.yaml (the default face size bound)."""
-    d = load_config('cell.yaml').get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
+    d = cell.get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
     return math.pi * d * d / 4.0
 
 
@@ -377,19 +382,20 @@ def _prepare_mesh(raw: PartMesh, src: str, area: float, scale: float, st: dict,
     return prepared
 
 
-def _prepare_file(path: Path, name: str | None, max_face_area: float | None,
+def _prepare_file(path: Path, name: str | None, tip_area: float, max_face_area: float | None,
                   stain_faces: int | None, seed: int | None, n_blobs: int | None,
                   max_passes: int | None, scale: float, max_faces: int = MAX_FACES,
                   progress: Progress | None = None) -> PreparedPart:
     scale = _positive('scale', scale)
-    area = _positive('max_face_area', _tip_area() if max_face_area is None else max_face_area)
+    area = _positive('max_face_area', tip_area if max_face_area is None else max_face_area)
     st = _stain_spec(None, stain_faces, seed, n_blobs, max_passes)
     raw = load_mesh(path, validate=False, name=name or path.stem)
     return _prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
                          {'kind': 'file', 'path': str(path.resolve())})
 
 
-def _build_mesh_entry(part: str, spec: Config, base: Path, max_face_area: float | None,
+def _build_mesh_entry(part: str, spec: Config, base: Path, tip_area: float,
+                      max_face_area: float | None,
                       stain_faces: int | None, seed: int | None, n_blobs: int | None,
                       max_passes: int | None, max_faces: int,
                       progress: Progress | None) -> PreparedPart:
@@ -407,7 +413,7 @@ def _build_mesh_entry(part: str, spec: Config, base: Path, max_face_area: float 
     elif spec.has('max_face_area'):
         area = spec.get_float('max_face_area', lo=1e-12, hi=1.0)
     else:
-        area = _tip_area()
+        area = tip_area
     if spec.has('params'):
         raise ConfigError(f'{spec.source}: field \'params\': only for a \'generator\' part')
     st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)

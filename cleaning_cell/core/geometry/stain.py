@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse
 from scipy.sparse.csgraph import dijkstra
 
-from cleaning_cell.config import ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import PartMesh
 
 N_FOURIER = 12          # random Fourier features of the smooth noise that roughens blob outlines
@@ -115,14 +115,14 @@ def count_components(mesh: PartMesh, face_mask: np.ndarray) -> int:
     return int(n)
 
 
-def stain_for(part_name: str, mesh: PartMesh, config: str = 'parts.yaml') -> np.ndarray:
-    """The stain of ``parts.<part_name>.stain`` in ``config`` (n_faces, seed, n_blobs, max_passes).
+def stain_for(part_name: str, mesh: PartMesh, cfg: Config) -> np.ndarray:
+    """The stain of ``parts.<part_name>.stain`` in the parts config ``cfg`` (n_faces, seed,
+    n_blobs, max_passes).
 
     Raises:
         cleaning_cell.config.ConfigError: missing part or bad stain fields.
         ValueError: the stain does not fit the mesh (e.g. more faces than it has).
     """
-    cfg = load_config(config)
     if not cfg.has(f'parts.{part_name}'):
         names = sorted(cfg.get('parts', {}) or {})
         raise ConfigError(f'{cfg.source}: no part {part_name!r} (parts: {", ".join(names)})')

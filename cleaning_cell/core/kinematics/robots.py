@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError, load_config, package_root
+from cleaning_cell.config import Config, ConfigError, package_root
 from cleaning_cell.core.geometry.transforms import make_transform
 
 PACKAGE_DIR = Path(__file__).resolve().parents[2]  # .../cleaning_cell
@@ -194,15 +194,14 @@ def build_robot(urdf_path: str, name: str, tcp_offset: float = 0.0,
                       home=None if home is None else np.asarray(home, float))
 
 
-def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
-               with_tool: bool | None = None) -> RobotModel:
+def load_robot(spec: str | Config, cfg: Config, with_tool: bool | None = None) -> RobotModel:
     """Load a robot by arm name from ``cell.yaml`` or by model name.
 
     Args:
         spec: ``'cleaner'`` / ``'holder'`` (or any ``robots.<arm>`` of the config): URDF, base
             pose, flange link and home from ``robots.<arm>``; ``'iiwa'`` / ``'puma560'``: the bare
             model with its base frame as world; or a Config section shaped like ``robots.<arm>``.
-        cfg: the cell config (default ``load_config('cell.yaml')``): ``tool`` gives the TCP offset.
+        cfg: the cell config (cell.yaml): ``tool`` gives the TCP offset.
         with_tool: mount the cleaning tool (TCP = flange + tool.flange_offset + tool.length along
             flange z). Default: True except for the arm named ``'holder'`` (TCP = flange).
 
@@ -210,7 +209,6 @@ def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
         ConfigError: a config field is missing or invalid (names file and field).
         ValueError: unknown robot name or URDF not found.
     """
-    cfg = cfg if cfg is not None else load_config('cell.yaml')
     if isinstance(spec, Config):
         section, name = spec, spec.source
     elif spec in ('iiwa', 'puma560'):

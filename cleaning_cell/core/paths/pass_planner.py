@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform
 from cleaning_cell.core.kinematics.ik import IkResult
@@ -33,7 +33,7 @@ from cleaning_cell.core.paths.joint_path import (
     reachability_pair,
     time_path,
 )
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 from cleaning_cell.core.paths.pass_sets import patches_for_pass
 from cleaning_cell.core.paths.raster import RasterSettings, boustrophedon, raster_pass
 from cleaning_cell.core.paths.tool_path import (
@@ -53,29 +53,32 @@ MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
 
 @dataclass(frozen=True)
 class TrajectorySettings:
-    """Everything the pass planner needs besides the part, the arms and the process."""
+    """Everything the pass planner needs besides the part, the arms and the process: every
+    field from config/trajectory.yaml and cell.yaml (:func:`settings_from_config`; no value is
+    repeated here). Units: metres, seconds, radians; ``velocity_limits`` (7,) rad/s of the
+    cleaning arm (cell.yaml ``robots.cleaner.velocity_limits_deg_s``)."""
 
     raster: RasterSettings
     track: TrackSettings
-    refine_levels: int = 2
-    min_segment_length: float = 0.02
-    normal_window: int = 5
-    tilt_tolerance: float = np.radians(10.0)
-    tilt_margin: float = 0.8
-    clearance: float = 0.03
-    approach_height: float = 0.10
-    approach_speed: float = 0.05
-    transit_speed: float = 0.2
-    transit_spacing: float = 0.02
-    velocity_limits: tuple[float, ...] = tuple(np.radians([85, 85, 100, 75, 130, 135, 135]))
-    velocity_scale: float = 0.5
-    min_coverage: float = 0.99
-    touch_up_rounds: int = 2
-    max_dabs: int = 20
-    tool_radius: float = 0.02
-    tool_length: float = 0.10
-    tool_side_depth: float = 0.005
-    tool_side_margin: float = 0.001
+    refine_levels: int
+    min_segment_length: float
+    normal_window: int
+    tilt_tolerance: float
+    tilt_margin: float
+    clearance: float
+    approach_height: float
+    approach_speed: float
+    transit_speed: float
+    transit_spacing: float
+    velocity_limits: tuple[float, ...]
+    velocity_scale: float
+    min_coverage: float
+    touch_up_rounds: int
+    max_dabs: int
+    tool_radius: float
+    tool_length: float
+    tool_side_depth: float
+    tool_side_margin: float
 
     @property
     def joint_speed(self) -> NDArray[np.float64]:
@@ -83,15 +86,12 @@ class TrajectorySettings:
         return np.asarray(self.velocity_limits, float) * self.velocity_scale
 
 
-def settings_from_config(traj: Config | None = None, cell: Config | None = None
-                         ) -> TrajectorySettings:
+def settings_from_config(traj: Config, cell: Config) -> TrajectorySettings:
     """TrajectorySettings from config/trajectory.yaml and the ``tool`` of config/cell.yaml.
 
     Raises:
         ConfigError: a field is missing or out of range (names file, field and value).
     """
-    traj = traj if traj is not None else load_config('trajectory.yaml')
-    cell = cell if cell is not None else load_config('cell.yaml')
     d = cell.get_float('tool.tip_diameter', lo=1e-3, hi=0.5)
     tilt = np.radians(cell.get_float('tool.tilt_tolerance_deg', lo=0.0, hi=45.0))
     overlap = traj.get_float('raster.overlap', lo=0.0, hi=0.9)
@@ -121,7 +121,6 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         seed=traj.get_int('ik.seed'),
         limit_margin=float(np.radians(cell.get_float('reachability.joint_margin_deg', 5.0,
                                                      lo=0.0, hi=30.0))))
-    vel = np.degrees(arm_velocity_limits(cell, 'cleaner'))
     return TrajectorySettings(
         raster=raster, track=track,
         refine_levels=traj.get_int('raster.refine_levels', lo=0, hi=4),
@@ -134,7 +133,7 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         approach_speed=traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0),
         transit_speed=traj.get_float('motion.transit_speed', lo=1e-3, hi=2.0),
         transit_spacing=traj.get_float('motion.transit_spacing', lo=1e-3, hi=0.5),
-        velocity_limits=tuple(np.radians(vel)),
+        velocity_limits=tuple(arm_velocity_limits(cell, 'cleaner')),
         velocity_scale=traj.get_float('motion.velocity_scale', lo=0.01, hi=1.0),
         min_coverage=traj.get_float('coverage.min_coverage', lo=0.0, hi=1.0),
         touch_up_rounds=traj.get_int('coverage.touch_up_rounds', lo=0, hi=2),
@@ -158,9 +157,8 @@ def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
     return np.radians(vel)
 
 
-def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
+def grasp_from_config(cell: Config) -> NDArray[np.float64]:
     """(4, 4) T_flange_part: the part frame in the holder's flange frame (cell.yaml ``grasp``)."""
-    cell = cell if cell is not None else load_config('cell.yaml')
     return make_transform(cell.get_vector('grasp.xyz', 3), cell.get_vector('grasp.rpy', 3))
 
 
@@ -256,24 +254,27 @@ class PassPlanner:
     Args:
         mesh: the prepared part mesh (part frame).
         cleaner: the cleaning arm with its tool (TCP), base pose in world.
-        settings: TrajectorySettings (default from config/).
-        process: ProcessParameters (default config/process.yaml): the contact speed v.
+        settings: TrajectorySettings (:func:`settings_from_config`).
+        process: ProcessParameters (process.yaml or a learned file): the contact speed v.
         holder: the holding arm (TCP = flange), for the setup's joint target (optional).
-        T_flange_part: the grasp, (4, 4) (default from cell.yaml).
+        T_flange_part: the grasp, (4, 4) (:func:`grasp_from_config`; needed with a holder).
+
+    Nothing here reads a file: ``cleaning_cell.configured.pass_planner`` builds one from the
+    cell's config files.
     """
 
-    def __init__(self, mesh: PartMesh, cleaner: RobotModel,
-                 settings: TrajectorySettings | None = None,
-                 process: ProcessParameters | None = None, holder: RobotModel | None = None,
+    def __init__(self, mesh: PartMesh, cleaner: RobotModel, settings: TrajectorySettings,
+                 process: ProcessParameters, holder: RobotModel | None = None,
                  T_flange_part: ArrayLike | None = None):
+        if holder is not None and T_flange_part is None:
+            raise ValueError('PassPlanner: a holder needs the grasp T_flange_part (4, 4)')
         self.mesh = mesh
         self.cleaner = cleaner
-        self.settings = settings if settings is not None else settings_from_config()
-        self.process = process if process is not None else process_from_config(
-            load_config('process.yaml'))
+        self.settings = settings
+        self.process = process
         self.holder = holder
         self.T_flange_part = (np.asarray(T_flange_part, float) if T_flange_part is not None
-                              else grasp_from_config())
+                              else None)
         self.projector = SurfaceProjector(mesh)
         self.ik = PathIk(cleaner, self.settings.track)
         self._centroid_tree = cKDTree(mesh.face_centroids)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.transforms import invert
 
 Mat4 = NDArray[np.float64]
@@ -75,9 +75,8 @@ def camera_pose_from_eye_target(eye: ArrayLike, target: ArrayLike,
     return T
 
 
-def camera_from_config(cfg: Config | None = None) -> CameraModel:
-    """The cell camera from the ``camera:`` section of cell.yaml (default: load it)."""
-    cfg = cfg if cfg is not None else load_config('cell.yaml')
+def camera_from_config(cfg: Config) -> CameraModel:
+    """The cell camera from the ``camera:`` section of cell.yaml."""
     w = cfg.get_int('camera.width', lo=1, hi=10000)
     h = cfg.get_int('camera.height', lo=1, hi=10000)
     near = cfg.get_float('camera.near', lo=1e-4, hi=100.0)

@@ -105,11 +105,14 @@ def _areas_passes(areas: ArrayLike, passes: ArrayLike) -> tuple[NDArray, NDArray
     return a[keep], n[keep]
 
 
-def cost_model_from_config(planner: Config, cell: Config | None = None) -> CostModel:
+def cost_model_from_config(planner: Config, cell: Config | None, tool_speed: float
+                           ) -> CostModel:
     """CostModel from the ``cost`` section of the planner config and ``tool.tip_diameter`` of
-    the cell config (``cost.tip_diameter`` in the planner config overrides it)."""
+    the cell config (``cost.tip_diameter`` in the planner config overrides it); ``tool_speed``
+    (m/s) is the contact speed the paths are driven at: the process parameters' ``speed``
+    (process.yaml, or the learned process), the one source of that fact."""
     t_s = planner.get_float('cost.setup_time', lo=0.0, hi=1e5)
-    v = planner.get_float('cost.tool_speed', lo=1e-4, hi=2.0)
+    v = float(tool_speed)
     overlap = planner.get_float('cost.overlap', lo=0.0, hi=0.95)
     t_r = planner.get_float('cost.reposition_time', lo=0.0, hi=1e4)
     if planner.has('cost.tip_diameter'):

@@ -589,16 +589,17 @@ class SetupPlanner:
         self.contact_check: ContactCheck | None = None
 
     @classmethod
-    def from_config(cls, planner: Config, cell: Config,
+    def from_config(cls, planner: Config, cell: Config, tool_speed: float,
                     settings: PlannerSettings | None = None) -> SetupPlanner:
         """Build from planner.yaml (its ``setup_planner.ros__parameters`` section or a plain
-        mapping with space/sampling/search/cost) and cell.yaml (robots, tool, grasp)."""
+        mapping with space/sampling/search/cost), cell.yaml (robots, tool, grasp) and the
+        process parameters' contact speed ``tool_speed`` (m/s, the cost model's v)."""
         from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: PLC0415
         from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
 
         space = setup_space_from_config(planner)
         settings = settings or settings_from_config(planner)
-        cost = cost_model_from_config(planner, cell)
+        cost = cost_model_from_config(planner, cell, tool_speed)
         cleaner = load_robot('cleaner', cell)
         fast = reachability_from_config(cleaner, cell, method='fast')
         exact = (reachability_from_config(cleaner, cell, method='exact', witness=fast)

@@ -1,0 +1,150 @@
+"""The config layer's factories: core and sim objects built from the cell's files in config/.
+
+``core/`` and ``sim/`` read no file (test_no_file_reads checks): they take values, dataclasses
+and :class:`~cleaning_cell.config.Config` mappings. The entry points (nodes, tools, the job,
+benches) and the tests build them here, from ``cell.yaml``, ``trajectory.yaml``,
+``process.yaml``, ``parts.yaml``, ``planner.yaml`` and ``sim.yaml`` (or the files named)::
+
+    planner = configured.pass_planner(mesh)        # cleaner, settings, process, grasp
+    prepared = configured.build_part('demo_bowl')  # parts.yaml, tip area of cell.yaml
+
+Each function loads what it needs (``load_config`` caches nothing: a file read is cheap next to
+what is built from it).
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cleaning_cell.config import Config, load_config
+from cleaning_cell.core.geometry import parts as _parts
+from cleaning_cell.core.geometry import stain as _stain
+from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.kinematics import robots as _robots
+from cleaning_cell.core.paths import pass_planner as _pp
+from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.perception import camera_model as _camera
+
+PathLike = str | os.PathLike
+
+
+def load_process(path: PathLike = 'process.yaml', section: str = 'process') -> ProcessParameters:
+    """The process parameters of ``path`` (default config/process.yaml)."""
+    return process_from_config(load_config(path), section)
+
+
+def load_robot(spec: str | Config = 'cleaner', cell: Config | None = None,
+               with_tool: bool | None = None) -> _robots.RobotModel:
+    """:func:`core.kinematics.robots.load_robot` with cell.yaml (default)."""
+    return _robots.load_robot(spec, cell if cell is not None else load_config('cell.yaml'),
+                              with_tool)
+
+
+def camera_from_config(cell: Config | None = None) -> _camera.CameraModel:
+    """The cell camera of cell.yaml (default)."""
+    return _camera.camera_from_config(cell if cell is not None else load_config('cell.yaml'))
+
+
+def settings_from_config(traj: Config | None = None, cell: Config | None = None
+                         ) -> _pp.TrajectorySettings:
+    """TrajectorySettings of trajectory.yaml and cell.yaml (defaults)."""
+    return _pp.settings_from_config(traj if traj is not None else load_config('trajectory.yaml'),
+                                    cell if cell is not None else load_config('cell.yaml'))
+
+
+def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
+    """(4, 4) T_flange_part of cell.yaml (default) ``grasp``."""
+    return _pp.grasp_from_config(cell if cell is not None else load_config('cell.yaml'))
+
+
+def pass_planner(mesh: PartMesh, cleaner: _robots.RobotModel | None = None,
+                 settings: _pp.TrajectorySettings | None = None,
+                 process: ProcessParameters | None = None,
+                 holder: _robots.RobotModel | None = None,
+                 T_flange_part: NDArray[np.float64] | None = None) -> _pp.PassPlanner:
+    """A PassPlanner on ``mesh``; what is not given comes from the config files (cleaner of
+    cell.yaml, trajectory.yaml, process.yaml, the grasp of cell.yaml when a holder is)."""
+    cell = load_config('cell.yaml')
+    if holder is not None and T_flange_part is None:
+        T_flange_part = _pp.grasp_from_config(cell)
+    return _pp.PassPlanner(
+        mesh, cleaner if cleaner is not None else _robots.load_robot('cleaner', cell),
+        settings if settings is not None else settings_from_config(cell=cell),
+        process if process is not None else load_process(),
+        holder, T_flange_part)
+
+
+def setup_planner(planner: Config | None = None, cell: Config | None = None,
+                  tool_speed: float | None = None, settings=None):
+    """A SetupPlanner from planner.yaml's ``setup_planner.ros__parameters``, cell.yaml and the
+    process parameters' speed (defaults)."""
+    from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
+
+    if planner is None:
+        planner = load_config('planner.yaml').section('setup_planner.ros__parameters')
+    return SetupPlanner.from_config(
+        planner, cell if cell is not None else load_config('cell.yaml'),
+        tool_speed if tool_speed is not None else load_process().speed, settings)
+
+
+def sim_cell(vertices, faces, thickness, cell: Config | None = None, sim: Config | None = None,
+             traj: Config | None = None, passes: bool = False):
+    """A SimCell with cell.yaml, sim.yaml and trajectory.yaml (defaults); ``passes``: the
+    stain is paint layers per triangle (:meth:`SimCell.from_passes`), else thickness (m)."""
+    from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
+
+    args = (cell if cell is not None else load_config('cell.yaml'),
+            sim if sim is not None else load_config('sim.yaml'),
+            traj if traj is not None else load_config('trajectory.yaml'))
+    if passes:
+        return SimCell.from_passes(vertices, faces, thickness, *args)
+    return SimCell(vertices, faces, thickness, *args)
+
+
+def sim_cell_from_passes(vertices, faces, passes, cell: Config | None = None,
+                         sim: Config | None = None, traj: Config | None = None):
+    """:func:`sim_cell` with the stain as paint layers per triangle."""
+    return sim_cell(vertices, faces, passes, cell, sim, traj, passes=True)
+
+
+def part_names(config: PathLike = 'parts.yaml') -> list[str]:
+    """Names of the parts of parts.yaml (or ``config``)."""
+    return _parts.part_names(load_config(config))
+
+
+def demo_part_name(config: PathLike = 'parts.yaml') -> str:
+    """The demo part of parts.yaml (or ``config``)."""
+    return _parts.demo_part_name(load_config(config))
+
+
+def tip_area() -> float:
+    """m^2, the tool tip area of cell.yaml."""
+    return _parts.tip_area(load_config('cell.yaml'))
+
+
+def build_part(part: str, config: PathLike = 'parts.yaml', **overrides) -> _parts.PreparedPart:
+    """:func:`core.geometry.parts.build_part` of parts.yaml (or ``config``) with cell.yaml's
+    tip area."""
+    return _parts.build_part(part, load_config(config), tip_area=tip_area(), **overrides)
+
+
+def prepare_part(part: str | None = None, out: PathLike = 'out/parts', *,
+                 config: PathLike = 'parts.yaml', **kwargs) -> _parts.PreparedPart:
+    """:func:`core.geometry.parts.prepare_part` with parts.yaml (or ``config``) and cell.yaml's
+    tip area."""
+    parts = load_config(config) if part is not None else None
+    return _parts.prepare_part(part, out, parts=parts, tip_area=tip_area(), **kwargs)
+
+
+def node_part_mesh(folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
+    """:func:`core.geometry.parts.node_part_mesh` with parts.yaml and cell.yaml's tip area for
+    a part name."""
+    return _parts.node_part_mesh(folder, mesh_file, part, parts=load_config('parts.yaml'),
+                                 tip_area=tip_area())
+
+
+def stain_for(part_name: str, mesh: PartMesh, config: PathLike = 'parts.yaml') -> np.ndarray:
+    """The stain of parts.yaml's (or ``config``'s) ``parts.<part_name>.stain`` on ``mesh``."""
+    return _stain.stain_for(part_name, mesh, load_config(config))
