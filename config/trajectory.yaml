@@ -44,6 +44,11 @@ motion:
   transit_spacing: 0.02       # m between the poses of a repositioning move
   velocity_scale: 0.5         # moves use this x cell.yaml robots.cleaner.velocity_limits_deg_s
 
+# The stages of planning a pass, in order (core/paths/pass_stages.py): raster (contact segments
+# over the target), touch_up (raster what is left uncovered again), dabs (short strokes over
+# single patches left), repositioning (approach, transits, retreat); none: the no-op.
+pipeline: [raster, touch_up, dabs, repositioning]
+
 coverage:
   min_coverage: 0.99          # a pass plan below this share of its target area is flagged
   touch_up_rounds: 2          # raster patches a pass left uncovered again: 1 across, 2 + along

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,6 +35,7 @@ from cleaning_cell.core.paths.joint_path import (
 )
 from cleaning_cell.core.paths.oscillation import ProcessParameters
 from cleaning_cell.core.paths.pass_sets import patches_for_pass
+from cleaning_cell.core.paths.pass_stages import STAGES, PassDraft, make_pipeline
 from cleaning_cell.core.paths.raster import RasterSettings, boustrophedon, raster_pass
 from cleaning_cell.core.paths.tool_path import (
     ContactSegment,
@@ -79,6 +80,7 @@ class TrajectorySettings:
     tool_length: float
     tool_side_depth: float
     tool_side_margin: float
+    pipeline: tuple[str, ...]
 
     @property
     def joint_speed(self) -> NDArray[np.float64]:
@@ -141,7 +143,22 @@ def settings_from_config(traj: Config, cell: Config) -> TrajectorySettings:
         tool_radius=0.5 * d,
         tool_length=cell.get_float('tool.length', lo=1e-3, hi=1.0),
         tool_side_depth=traj.get_float('segments.tool_side_depth', lo=0.0, hi=0.05),
-        tool_side_margin=traj.get_float('segments.tool_side_margin', lo=0.0, hi=0.05))
+        tool_side_margin=traj.get_float('segments.tool_side_margin', lo=0.0, hi=0.05),
+        pipeline=_pipeline_from_config(traj))
+
+
+def _pipeline_from_config(traj: Config) -> tuple[str, ...]:
+    """trajectory.yaml ``pipeline``: the pass stages' names, in order (pass_stages.STAGES).
+
+    Raises:
+        ConfigError: not a list of known stage names (names file, field and value).
+    """
+    names = traj.get('pipeline')
+    if (not isinstance(names, list) or not names
+            or not all(isinstance(n, str) and n in STAGES for n in names)):
+        raise ConfigError(f"{traj.source}: field 'pipeline': must be a list of pass stages "
+                          f'{sorted(STAGES)}, got {names!r}')
+    return tuple(names)
 
 
 def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
@@ -283,6 +300,8 @@ class PassPlanner:
         #: tilt allowed from the face normal when the smoothed normal is out of reach
         self.cone = max(0.0, self.settings.tilt_tolerance - 2.0 * self.settings.track.axis_tol)
         self._reach = reachability_pair(cleaner, self.cone)
+        #: the pass stages of ``settings.pipeline``, run in order by :meth:`plan_pass`
+        self.pipeline = make_pipeline(self.settings.pipeline)
         #: optional check of a contact configuration q (nq,): True when nothing but the tool
         #: face touches the part (set by the executor's owner from the cell's collision model
         #: and the holder's configuration); waypoints that fail it are split off like
@@ -323,47 +342,13 @@ class PassPlanner:
         ids = np.unique(np.asarray(target_ids, dtype=np.int64).reshape(-1))
         q0 = self.cleaner.home.copy() if q_start is None else np.asarray(q_start, float)
         holder_res = self.holder_target(T_wp) if holder is True else (holder or None)
-        notes: list[str] = []
-        # 1-2. raster, contact segments, IK along them (split where the arm cannot follow)
-        contacts, failed = self._contact_motions(ids, T_wp, q0, s.raster)
-        for direction in ('cross', s.raster.direction)[:s.touch_up_rounds]:
-            # 2b. target patches left uncovered (branch flips, reach): raster them again,
-            # first across the raster, then along it
-            if not contacts:
-                break
-            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
-                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
-            if cov.uncovered_ids.size == 0:
-                break
-            more, failed2 = self._contact_motions(
-                cov.uncovered_ids, T_wp, contacts[-1].q[-1],
-                replace(s.raster, direction=direction))
-            if more:
-                contacts += more
-                notes.append(f'touch-up ({direction}): {len(more)} segment(s) over '
-                             f'{cov.uncovered_ids.size} uncovered patches')
-            failed += failed2
-        if contacts and s.max_dabs > 0:
-            # 2c. single patches still uncovered: a short stroke across each (a dab)
-            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
-                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
-            if cov.uncovered_ids.size:
-                more, failed2 = self._dab_motions(cov.uncovered_ids, T_wp, contacts[-1].q[-1])
-                if more:
-                    contacts += more
-                    notes.append(f'touch-up: {len(more)} dab(s) over '
-                                 f'{cov.uncovered_ids.size} uncovered patches')
-                failed += failed2
-        # 3. repositioning: approach, transits, retreat
-        motions: list[Motion] = []
-        if contacts:
-            motions.append(self._approach(q0, contacts[0], T_wp))
-            for a, b in zip(contacts[:-1], contacts[1:], strict=True):
-                motions.append(a)
-                motions.append(self._transit(a, b, T_wp))
-            motions.append(contacts[-1])
-            motions.append(self._retreat(contacts[-1], T_wp))
-        else:
+        # the stages of trajectory.yaml ``pipeline`` (core/paths/pass_stages.py): by default
+        # raster, touch-up, dabs, repositioning (approach, transits, retreat)
+        draft = PassDraft(ids, T_wp, q0)
+        for stage in self.pipeline:
+            stage.run(self, draft)
+        contacts, failed, notes, motions = draft.contacts, draft.failed, draft.notes, draft.motions
+        if not contacts:
             notes.append('no contact segment: nothing of the pass is reachable')
         # 4. coverage of the contact segments, unreachable patches
         cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
