@@ -9,6 +9,7 @@ from cleaning_cell.core.geometry.transforms import (
     invert,
     make_transform,
     rotate,
+    rotation_angle,
     to_quat,
 )
 
@@ -46,3 +47,31 @@ def test_apply_and_invert_refuse_a_transform_that_is_not_4_by_4(bad):
         invert(bad)
     with pytest.raises(ValueError, match=r'got shape ' + shape):
         apply(bad, np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize('vectors, shape', [
+    (np.zeros(3), '(3,)'), (np.zeros((3, 5)), '(3, 5)'), (np.zeros((2, 5, 3)), '(2, 5, 3)'),
+])
+def test_rotate_refuses_vectors_that_are_not_n_by_3(vectors, shape):
+    # a (3,) normal used to broadcast as a row (silently right) and a (3, N) one to be taken
+    # for three vectors of N components (silently wrong)
+    with pytest.raises(ValueError, match=r'vectors must have shape \(N, 3\), got ' +
+                       shape.replace('(', r'\(').replace(')', r'\)')):
+        rotate(T, vectors)
+    with pytest.raises(ValueError, match=r'T must be a \(4, 4\) transform, got shape \(3, 3\)'):
+        rotate(np.eye(3), np.zeros((2, 3)))
+
+
+def test_building_and_splitting_check_the_shapes():
+    with pytest.raises(ValueError, match=r'xyz must have shape \(3,\), got \(\)'):
+        make_transform(0.5)                          # a scalar broadcast into x, y and z
+    with pytest.raises(ValueError, match=r'rpy must have shape \(3,\), got \(2,\)'):
+        make_transform((0, 0, 0), (0.1, 0.2))
+    with pytest.raises(ValueError, match=r'quat_xyzw must have shape \(4,\), got \(2, 4\)'):
+        from_quat((0, 0, 0), np.tile([0, 0, 0, 1.0], (2, 1)))
+    with pytest.raises(ValueError, match=r'T must be a \(4, 4\) transform, got shape \(3, 4\)'):
+        to_quat(np.eye(4)[:3])
+    with pytest.raises(ValueError, match=r'R_b must be a \(3, 3\) rotation, got shape \(4, 4\)'):
+        rotation_angle(np.eye(3), np.eye(4))
+    assert rotation_angle(np.eye(3), make_transform(rpy=(0.0, 0.0, 0.3))[:3, :3]) == \
+        pytest.approx(0.3)
