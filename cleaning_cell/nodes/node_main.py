@@ -8,10 +8,13 @@
   that are running finish, calls the node's own ``shutdown`` (if it has one) while the context
   is still valid, destroys the node and only then shuts rclpy down.
 - A bad start-up input (a parameter, a config file, a part mesh, a state file): one line on
-  stderr, ``<node>: <message naming file, field and value>``, and exit 2, no traceback.
+  stderr, ``<node>: <message naming file, field and value>``, and exit 2, no traceback. A
+  parameter rclpy itself refuses (outside its descriptor's range, of the wrong type) is one of
+  them: ``<node>: parameter <name> = <value> refused: <reason>``.
 """
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import threading
@@ -19,6 +22,8 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
@@ -33,6 +38,34 @@ DRAIN_TIMEOUT = 10.0  # s, the longest wait for running callbacks at shutdown
 
 class StartupError(ValueError):
     """A start-up input the node refuses; the message names the input and its value."""
+
+
+_REFUSED = re.compile(r'Invalid parameter value \((?P<value>.*)\) for parameter\. '
+                      r'Reason: (?:Parameter \S+ )?(?P<reason>.*?)(?:: (?P<name>[\w.]+))?$',
+                      re.S)
+
+
+def ranged(description: str, lo: float, hi: float, *, integer: bool = False,
+           read_only: bool = False) -> ParameterDescriptor:
+    """A numeric parameter's descriptor with its range [lo, hi] (rclpy refuses a value outside
+    it, at start-up and on a set) and the range in the description."""
+    d = ParameterDescriptor(description=f'{description} [{lo:g}, {hi:g}]', read_only=read_only)
+    if integer:
+        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+    else:
+        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi))]
+    return d
+
+
+def parameter_refusal(exc: ParameterException) -> str:
+    """One line for a parameter rclpy refused at declaration (range, type, read-only):
+    ``parameter <name> = <value> refused: <reason>``."""
+    text = ' '.join(str(exc).split())
+    m = _REFUSED.match(text)
+    if m is None:
+        return f'parameter refused: {text}'
+    name = m.group('name') or '?'
+    return f'parameter {name} = {m.group("value")} refused: {m.group("reason")}'
 
 
 def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
@@ -55,8 +88,8 @@ def run_node(name: str, make_node: Callable[[], Node], *, threads: int = 2,
     try:
         try:
             node = make_node()
-        except (ValueError, *startup_errors) as exc:
-            message = str(exc)
+        except (ValueError, ParameterException, *startup_errors) as exc:
+            message = parameter_refusal(exc) if isinstance(exc, ParameterException) else str(exc)
             prefix = f'{name}: '
             while message.startswith(prefix):          # never 'perception: perception: ...'
                 message = message[len(prefix):]

@@ -50,7 +50,7 @@ from cleaning_cell.config import load_config
 from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.core.kinematics.robots import RobotModel
-from cleaning_cell.nodes.node_main import StartupError, run_node
+from cleaning_cell.nodes.node_main import StartupError, ranged, run_node
 
 ARMS = ('holder', 'cleaner')
 NAME = 'fake_lbr'
@@ -144,17 +144,25 @@ class FakeLbr(Node):
                 read_only=True))
         self.declare_parameter('part', '', d(read_only=True))
         self.declare_parameter('part_folder', '', d(read_only=True))
-        self.declare_parameter('update_rate', 100.0, d(read_only=True))
-        self.declare_parameter('sim_rate', 250.0, d(read_only=True))
-        self.declare_parameter('lag', 0.01, d(description='s, first-order lag of the drive'))
+        fixed = ' (read-only: set at start)'
+        self.declare_parameter('update_rate', 100.0, ranged(
+            'Hz, joint states and wrench published' + fixed, 1.0, 1000.0, read_only=True))
+        self.declare_parameter('sim_rate', 250.0, ranged(
+            'Hz, the arms integrated' + fixed, 1.0, 10000.0, read_only=True))
+        self.declare_parameter('lag', 0.01, ranged(
+            's, first-order lag of the drive' + fixed, 0.0, 1.0, read_only=True))
         # lbr_fri_ros2_stack iiwa14_moveit_config joint_limits.yaml max_acceleration (the
         # drives' capability; cell.yaml's 300 deg/s^2 is the planner's moderate value)
-        self.declare_parameter('acceleration_limit', 10.0, d(description='rad/s^2 per joint'))
-        self.declare_parameter('contact_stiffness', 2500.0, d(description='N/m'))
-        self.declare_parameter('force_noise', 0.3, d(description='N, sigma per axis'))
-        self.declare_parameter('force_cutoff', 10.0, d(description='Hz, estimator low-pass'))
-        self.declare_parameter('force_deadband', 2.0, d(description='N (torque: a quarter)'))
-        self.declare_parameter('seed', 1)
+        self.declare_parameter('acceleration_limit', 10.0, ranged(
+            'rad/s^2 per joint' + fixed, 0.01, 1000.0, read_only=True))
+        self.declare_parameter('contact_stiffness', 2500.0, ranged('N/m', 0.0, 1e7))
+        self.declare_parameter('force_noise', 0.3, ranged('N, sigma per axis', 0.0, 100.0))
+        self.declare_parameter('force_cutoff', 10.0, ranged('Hz, estimator low-pass', 0.01,
+                                                            1000.0))
+        self.declare_parameter('force_deadband', 2.0, ranged('N (torque: a quarter)', 0.0,
+                                                             100.0))
+        self.declare_parameter('seed', 1, ranged('force noise seed' + fixed, 0, 2 ** 31 - 1,
+                                                 integer=True, read_only=True))
         self.stack = self.get_parameter('stack').value
         if self.stack not in ('lbr_fri_ros2_stack', 'kuka_drivers'):
             raise StartupError(f'parameter stack = {self.stack!r} refused: not one of '
