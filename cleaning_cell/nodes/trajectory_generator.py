@@ -6,31 +6,8 @@ line is not clear, a failed motion recovered from by backing out and re-approach
 change alone, or parking both arms at their observation poses. Publishes the planned paths as
 markers.
 
-Request (``trajectory/execute``, std_msgs/String, JSON, schema version 1)::
-
-    {"schema": "cleaning_cell/trajectory_request", "version": 1, "request_id": "r1",
-     "action": "pass", "setup_index": 0, "pass": 1}
-
-``action`` is ``pass`` (default; needs ``setup_index`` 0-based in the order of ``plan/setups``
-and ``pass`` 1-based: pass k covers the setup's patches needing at least k passes),
-``present`` (``setup_index``) or ``park``. Every request is acknowledged at once on
-``trajectory/result`` with ``"outcome": "accepted"`` (or ``refused`` with the reason), then
-answered with its final result; a request re-sent with the same ``request_id`` is answered
-again, never executed twice. Result (``trajectory/result``, String, JSON)::
-
-    {"schema": "cleaning_cell/trajectory_result", "version": 1, "request_id": "r1",
-     "action": "pass", "setup_index": 0, "pass": 1,
-     "outcome": "accepted" | "succeeded" | "partial" | "aborted" | "refused",
-     "reason": "", "holder_moved": true, "duration": 12.3,
-     "commands": [{"kind": "contact", "command": "cleaner/contact_path",
-                   "outcome": "succeeded", "reason": "", "duration": 3.1, "peak_force": 10.4,
-                   "method": "", "planning_time": 0.0, "contact_time": 3.0}],
-     "plan": {"target_patches": 120, "contact_segments": 2, "repositioning_moves": 1,
-              "contact_time": 20.1, "repositioning_time": 14.2, "coverage": 1.0,
-              "target_area_m2": 0.001, "overlap_m2": 0.0004, "unreachable_patch_ids": [],
-              "uncovered_patch_ids": [], "planning_time": 0.2, "notes": []}}
-
-``partial``: some motion failed and the pass went on after recovering (the reasons are listed).
+The request and result documents: nodes/trajectory_request.py; the markers:
+nodes/trajectory_markers.py.
 """
 from __future__ import annotations
 
@@ -39,7 +16,7 @@ import threading
 import time
 
 import numpy as np
-from geometry_msgs.msg import Point, PoseArray, PoseStamped
+from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
@@ -49,9 +26,9 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import ColorRGBA, String
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
@@ -69,7 +46,6 @@ from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
     ProcessParameters,
-    overlay_pattern,
     process_from_config,
     validate_process,
 )
@@ -78,17 +54,11 @@ from cleaning_cell.core.paths.pass_sets import SetupPatches, setups_from_assignm
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
 from cleaning_cell.nodes.node_main import StartupError, run_node
+from cleaning_cell.nodes.trajectory_markers import pass_markers
+from cleaning_cell.nodes.trajectory_request import parse_request, result_document
 from cleaning_cell.qos import COMMAND, LATCHED
 
-REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
-RESULT_SCHEMA = 'cleaning_cell/trajectory_result'
-SCHEMA_VERSION = 1
-#: request actions and the integer fields (with their minimum) each needs; OPTIONAL fields
-#: may be left out (park: view 0, the holder's home)
 CELL_REACH = 5.0    # m; a setup pose farther from world's origin is not in this cell
-ACTIONS = {'pass': (('setup_index', 0), ('pass', 1)), 'present': (('setup_index', 0),),
-           'park': (('view', 0),)}
-OPTIONAL = {'view'}
 
 
 class TrajectoryGenerator(Node):
@@ -330,14 +300,7 @@ class TrajectoryGenerator(Node):
 
     # ------------------------------------------------------------------ requests
     def on_execute(self, msg: String) -> None:
-        try:
-            req = json.loads(msg.data)
-            if not isinstance(req, dict):
-                raise ValueError('not a JSON object')
-        except ValueError as exc:
-            self._reply({'request_id': ''}, 'refused', f'request is not valid JSON: {exc}')
-            return
-        problem = _check_request(req)
+        req, problem = parse_request(msg.data)
         if problem:
             self._reply(req, 'refused', problem)
             return
@@ -514,13 +477,7 @@ class TrajectoryGenerator(Node):
     def _reply(self, req: dict, outcome: str, reason: str, plan: PassPlan | None = None,
                commands: list | None = None, holder_moved: bool = False,
                duration: float = 0.0, final: bool = False) -> None:
-        doc = {'schema': RESULT_SCHEMA, 'version': SCHEMA_VERSION,
-               'request_id': str(req.get('request_id', '')),
-               'action': req.get('action', 'pass'),
-               'setup_index': req.get('setup_index'), 'pass': req.get('pass'),
-               'outcome': outcome, 'reason': reason, 'holder_moved': holder_moved,
-               'duration': round(duration, 4), 'commands': commands or [],
-               'plan': _plan_summary(plan) if plan is not None else None}
+        doc = result_document(req, outcome, reason, plan, commands, holder_moved, duration)
         text = json.dumps(doc)
         if final:
             with self._lock:
@@ -536,71 +493,9 @@ class TrajectoryGenerator(Node):
 
     # ------------------------------------------------------------------ markers
     def _publish_markers(self, current: tuple[int, int] | None = None) -> None:
-        arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
         with self._lock:
-            plans = sorted(self.plans.items(), key=lambda kv: kv[0])
-        for (k, i), plan in plans:
-            ns = f'setup{k}/pass{i}'
-            for j, m in enumerate(plan.motions):
-                contact = m.kind == 'contact'
-                color = (0.1, 0.8, 0.2, 1.0) if contact else (1.0, 0.55, 0.0, 0.6)
-                arr.markers.append(_line_strip(f'{ns}/{"contact" if contact else "reposition"}',
-                                               j, m.T_world_tool[:, :3, 3],
-                                               0.003 if contact else 0.0015, color))
-            if current == (k, i):
-                for j, m in enumerate(plan.contacts):
-                    ov = overlay_pattern(m.times, m.T_world_tool, self._process())
-                    arr.markers.append(_line_strip(f'{ns}/oscillation', j, ov.points, 0.0008,
-                                                   (0.2, 0.4, 1.0, 0.9)))
-        self.pub_markers.publish(arr)
-
-
-def _line_strip(ns: str, mid: int, points: np.ndarray, width: float,
-                rgba: tuple[float, float, float, float]) -> Marker:
-    """A LINE_STRIP marker in world (kept here until conversions.py has marker helpers)."""
-    m = Marker(ns=ns, id=int(mid), type=Marker.LINE_STRIP, action=Marker.ADD)
-    m.header.frame_id = 'world'
-    m.pose.orientation.w = 1.0
-    m.scale.x = float(width)
-    m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-    m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in points]
-    return m
-
-
-def _check_request(req: dict) -> str:
-    """'' if the request document is valid, else the problem."""
-    if req.get('schema', REQUEST_SCHEMA) != REQUEST_SCHEMA:
-        return f'schema {req.get("schema")!r}: expected {REQUEST_SCHEMA!r}'
-    if req.get('version', SCHEMA_VERSION) != SCHEMA_VERSION:
-        return f'version {req.get("version")!r}: this node speaks version {SCHEMA_VERSION}'
-    action = req.get('action', 'pass')
-    if action not in ACTIONS:
-        return f'action {action!r}: expected one of {list(ACTIONS)}'
-    for key, lo in ACTIONS[action]:
-        if key in OPTIONAL and key not in req:
-            continue
-        v = req.get(key)
-        if isinstance(v, bool) or not isinstance(v, int):
-            return f'{key} must be an integer, got {v!r}'
-        if v < lo:
-            return f'{key} must be >= {lo}, got {v}'
-    return ''
-
-
-def _plan_summary(plan: PassPlan) -> dict:
-    cov = plan.coverage
-    return {'target_patches': int(plan.target_ids.size),
-            'contact_segments': plan.n_segments,
-            'repositioning_moves': plan.n_repositions,
-            'contact_time': round(plan.contact_time, 4),
-            'repositioning_time': round(plan.reposition_time, 4),
-            'coverage': round(cov.coverage, 6),
-            'target_area_m2': cov.target_area,
-            'overlap_m2': cov.overlap_area,
-            'unreachable_patch_ids': plan.unreachable_ids.tolist(),
-            'uncovered_patch_ids': cov.uncovered_ids.tolist(),
-            'planning_time': round(plan.planning_time, 4),
-            'notes': list(plan.notes)}
+            plans = dict(self.plans)
+        self.pub_markers.publish(pass_markers(plans, self._process(), current))
 
 
 def main(args: list[str] | None = None) -> None:
