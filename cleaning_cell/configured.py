@@ -35,16 +35,16 @@ def load_process(path: PathLike = 'process.yaml', section: str = 'process') -> P
     return process_from_config(load_config(path), section)
 
 
-def load_robot(spec: str | Config = 'cleaner', cell: Config | None = None,
+def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
                with_tool: bool | None = None) -> _robots.RobotModel:
     """:func:`core.kinematics.robots.load_robot` with cell.yaml (default)."""
-    return _robots.load_robot(spec, cell if cell is not None else load_config('cell.yaml'),
+    return _robots.load_robot(spec, cfg if cfg is not None else load_config('cell.yaml'),
                               with_tool)
 
 
-def camera_from_config(cell: Config | None = None) -> _camera.CameraModel:
+def camera_from_config(cfg: Config | None = None) -> _camera.CameraModel:
     """The cell camera of cell.yaml (default)."""
-    return _camera.camera_from_config(cell if cell is not None else load_config('cell.yaml'))
+    return _camera.camera_from_config(cfg if cfg is not None else load_config('cell.yaml'))
 
 
 def settings_from_config(traj: Config | None = None, cell: Config | None = None
@@ -138,10 +138,10 @@ def prepare_part(part: str | None = None, out: PathLike = 'out/parts', *,
     return _parts.prepare_part(part, out, parts=parts, tip_area=tip_area(), **kwargs)
 
 
-def node_part_mesh(folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
+def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
     """:func:`core.geometry.parts.node_part_mesh` with parts.yaml and cell.yaml's tip area for
     a part name."""
-    return _parts.node_part_mesh(folder, mesh_file, part, parts=load_config('parts.yaml'),
+    return _parts.node_part_mesh(part_folder, mesh_file, part, parts=load_config('parts.yaml'),
                                  tip_area=tip_area())
 
 
