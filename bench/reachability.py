@@ -49,9 +49,9 @@ from cleaning_cell.core.geometry.transforms import apply, make_transform, rotate
 from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
     cone_basis,
     joint_margin_from_config,
-    reachability_from_config,
     reachable_patches,
 )
+from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: E402
 from cleaning_cell.core.kinematics.robots import RobotModel  # noqa: E402
 
 SEED = 20240601
