@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from cleaning_cell.config import Config, ConfigError, load_config
+from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform
 from cleaning_cell.core.kinematics.ik import IkResult
@@ -33,8 +33,9 @@ from cleaning_cell.core.paths.joint_path import (
     reachability_pair,
     time_path,
 )
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 from cleaning_cell.core.paths.pass_sets import patches_for_pass
+from cleaning_cell.core.paths.pass_stages import STAGES, PassDraft, make_pipeline
 from cleaning_cell.core.paths.raster import RasterSettings, boustrophedon, raster_pass
 from cleaning_cell.core.paths.tool_path import (
     ContactSegment,
@@ -53,29 +54,33 @@ MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
 
 @dataclass(frozen=True)
 class TrajectorySettings:
-    """Everything the pass planner needs besides the part, the arms and the process."""
+    """Everything the pass planner needs besides the part, the arms and the process: every
+    field from config/trajectory.yaml and cell.yaml (:func:`settings_from_config`; no value is
+    repeated here). Units: metres, seconds, radians; ``velocity_limits`` (7,) rad/s of the
+    cleaning arm (cell.yaml ``robots.cleaner.velocity_limits_deg_s``)."""
 
     raster: RasterSettings
     track: TrackSettings
-    refine_levels: int = 2
-    min_segment_length: float = 0.02
-    normal_window: int = 5
-    tilt_tolerance: float = np.radians(10.0)
-    tilt_margin: float = 0.8
-    clearance: float = 0.03
-    approach_height: float = 0.10
-    approach_speed: float = 0.05
-    transit_speed: float = 0.2
-    transit_spacing: float = 0.02
-    velocity_limits: tuple[float, ...] = tuple(np.radians([85, 85, 100, 75, 130, 135, 135]))
-    velocity_scale: float = 0.5
-    min_coverage: float = 0.99
-    touch_up_rounds: int = 2
-    max_dabs: int = 20
-    tool_radius: float = 0.02
-    tool_length: float = 0.10
-    tool_side_depth: float = 0.005
-    tool_side_margin: float = 0.001
+    refine_levels: int
+    min_segment_length: float
+    normal_window: int
+    tilt_tolerance: float
+    tilt_margin: float
+    clearance: float
+    approach_height: float
+    approach_speed: float
+    transit_speed: float
+    transit_spacing: float
+    velocity_limits: tuple[float, ...]
+    velocity_scale: float
+    min_coverage: float
+    touch_up_rounds: int
+    max_dabs: int
+    tool_radius: float
+    tool_length: float
+    tool_side_depth: float
+    tool_side_margin: float
+    pipeline: tuple[str, ...]
 
     @property
     def joint_speed(self) -> NDArray[np.float64]:
@@ -83,15 +88,12 @@ class TrajectorySettings:
         return np.asarray(self.velocity_limits, float) * self.velocity_scale
 
 
-def settings_from_config(traj: Config | None = None, cell: Config | None = None
-                         ) -> TrajectorySettings:
+def settings_from_config(traj: Config, cell: Config) -> TrajectorySettings:
     """TrajectorySettings from config/trajectory.yaml and the ``tool`` of config/cell.yaml.
 
     Raises:
         ConfigError: a field is missing or out of range (names file, field and value).
     """
-    traj = traj if traj is not None else load_config('trajectory.yaml')
-    cell = cell if cell is not None else load_config('cell.yaml')
     d = cell.get_float('tool.tip_diameter', lo=1e-3, hi=0.5)
     tilt = np.radians(cell.get_float('tool.tilt_tolerance_deg', lo=0.0, hi=45.0))
     overlap = traj.get_float('raster.overlap', lo=0.0, hi=0.9)
@@ -121,7 +123,6 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         seed=traj.get_int('ik.seed'),
         limit_margin=float(np.radians(cell.get_float('reachability.joint_margin_deg', 5.0,
                                                      lo=0.0, hi=30.0))))
-    vel = np.degrees(arm_velocity_limits(cell, 'cleaner'))
     return TrajectorySettings(
         raster=raster, track=track,
         refine_levels=traj.get_int('raster.refine_levels', lo=0, hi=4),
@@ -134,7 +135,7 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         approach_speed=traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0),
         transit_speed=traj.get_float('motion.transit_speed', lo=1e-3, hi=2.0),
         transit_spacing=traj.get_float('motion.transit_spacing', lo=1e-3, hi=0.5),
-        velocity_limits=tuple(np.radians(vel)),
+        velocity_limits=tuple(arm_velocity_limits(cell, 'cleaner')),
         velocity_scale=traj.get_float('motion.velocity_scale', lo=0.01, hi=1.0),
         min_coverage=traj.get_float('coverage.min_coverage', lo=0.0, hi=1.0),
         touch_up_rounds=traj.get_int('coverage.touch_up_rounds', lo=0, hi=2),
@@ -142,7 +143,22 @@ def settings_from_config(traj: Config | None = None, cell: Config | None = None
         tool_radius=0.5 * d,
         tool_length=cell.get_float('tool.length', lo=1e-3, hi=1.0),
         tool_side_depth=traj.get_float('segments.tool_side_depth', lo=0.0, hi=0.05),
-        tool_side_margin=traj.get_float('segments.tool_side_margin', lo=0.0, hi=0.05))
+        tool_side_margin=traj.get_float('segments.tool_side_margin', lo=0.0, hi=0.05),
+        pipeline=_pipeline_from_config(traj))
+
+
+def _pipeline_from_config(traj: Config) -> tuple[str, ...]:
+    """trajectory.yaml ``pipeline``: the pass stages' names, in order (pass_stages.STAGES).
+
+    Raises:
+        ConfigError: not a list of known stage names (names file, field and value).
+    """
+    names = traj.get('pipeline')
+    if (not isinstance(names, list) or not names
+            or not all(isinstance(n, str) and n in STAGES for n in names)):
+        raise ConfigError(f"{traj.source}: field 'pipeline': must be a list of pass stages "
+                          f'{sorted(STAGES)}, got {names!r}')
+    return tuple(names)
 
 
 def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
@@ -158,9 +174,8 @@ def arm_velocity_limits(cell: Config, arm: str) -> NDArray[np.float64]:
     return np.radians(vel)
 
 
-def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
+def grasp_from_config(cell: Config) -> NDArray[np.float64]:
     """(4, 4) T_flange_part: the part frame in the holder's flange frame (cell.yaml ``grasp``)."""
-    cell = cell if cell is not None else load_config('cell.yaml')
     return make_transform(cell.get_vector('grasp.xyz', 3), cell.get_vector('grasp.rpy', 3))
 
 
@@ -256,24 +271,27 @@ class PassPlanner:
     Args:
         mesh: the prepared part mesh (part frame).
         cleaner: the cleaning arm with its tool (TCP), base pose in world.
-        settings: TrajectorySettings (default from config/).
-        process: ProcessParameters (default config/process.yaml): the contact speed v.
+        settings: TrajectorySettings (:func:`settings_from_config`).
+        process: ProcessParameters (process.yaml or a learned file): the contact speed v.
         holder: the holding arm (TCP = flange), for the setup's joint target (optional).
-        T_flange_part: the grasp, (4, 4) (default from cell.yaml).
+        T_flange_part: the grasp, (4, 4) (:func:`grasp_from_config`; needed with a holder).
+
+    Nothing here reads a file: ``cleaning_cell.configured.pass_planner`` builds one from the
+    cell's config files.
     """
 
-    def __init__(self, mesh: PartMesh, cleaner: RobotModel,
-                 settings: TrajectorySettings | None = None,
-                 process: ProcessParameters | None = None, holder: RobotModel | None = None,
+    def __init__(self, mesh: PartMesh, cleaner: RobotModel, settings: TrajectorySettings,
+                 process: ProcessParameters, holder: RobotModel | None = None,
                  T_flange_part: ArrayLike | None = None):
+        if holder is not None and T_flange_part is None:
+            raise ValueError('PassPlanner: a holder needs the grasp T_flange_part (4, 4)')
         self.mesh = mesh
         self.cleaner = cleaner
-        self.settings = settings if settings is not None else settings_from_config()
-        self.process = process if process is not None else process_from_config(
-            load_config('process.yaml'))
+        self.settings = settings
+        self.process = process
         self.holder = holder
         self.T_flange_part = (np.asarray(T_flange_part, float) if T_flange_part is not None
-                              else grasp_from_config())
+                              else None)
         self.projector = SurfaceProjector(mesh)
         self.ik = PathIk(cleaner, self.settings.track)
         self._centroid_tree = cKDTree(mesh.face_centroids)
@@ -282,6 +300,8 @@ class PassPlanner:
         #: tilt allowed from the face normal when the smoothed normal is out of reach
         self.cone = max(0.0, self.settings.tilt_tolerance - 2.0 * self.settings.track.axis_tol)
         self._reach = reachability_pair(cleaner, self.cone)
+        #: the pass stages of ``settings.pipeline``, run in order by :meth:`plan_pass`
+        self.pipeline = make_pipeline(self.settings.pipeline)
         #: optional check of a contact configuration q (nq,): True when nothing but the tool
         #: face touches the part (set by the executor's owner from the cell's collision model
         #: and the holder's configuration); waypoints that fail it are split off like
@@ -322,47 +342,13 @@ class PassPlanner:
         ids = np.unique(np.asarray(target_ids, dtype=np.int64).reshape(-1))
         q0 = self.cleaner.home.copy() if q_start is None else np.asarray(q_start, float)
         holder_res = self.holder_target(T_wp) if holder is True else (holder or None)
-        notes: list[str] = []
-        # 1-2. raster, contact segments, IK along them (split where the arm cannot follow)
-        contacts, failed = self._contact_motions(ids, T_wp, q0, s.raster)
-        for direction in ('cross', s.raster.direction)[:s.touch_up_rounds]:
-            # 2b. target patches left uncovered (branch flips, reach): raster them again,
-            # first across the raster, then along it
-            if not contacts:
-                break
-            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
-                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
-            if cov.uncovered_ids.size == 0:
-                break
-            more, failed2 = self._contact_motions(
-                cov.uncovered_ids, T_wp, contacts[-1].q[-1],
-                replace(s.raster, direction=direction))
-            if more:
-                contacts += more
-                notes.append(f'touch-up ({direction}): {len(more)} segment(s) over '
-                             f'{cov.uncovered_ids.size} uncovered patches')
-            failed += failed2
-        if contacts and s.max_dabs > 0:
-            # 2c. single patches still uncovered: a short stroke across each (a dab)
-            cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
-                                  s.raster.footprint_radius, centroid_tree=self._centroid_tree)
-            if cov.uncovered_ids.size:
-                more, failed2 = self._dab_motions(cov.uncovered_ids, T_wp, contacts[-1].q[-1])
-                if more:
-                    contacts += more
-                    notes.append(f'touch-up: {len(more)} dab(s) over '
-                                 f'{cov.uncovered_ids.size} uncovered patches')
-                failed += failed2
-        # 3. repositioning: approach, transits, retreat
-        motions: list[Motion] = []
-        if contacts:
-            motions.append(self._approach(q0, contacts[0], T_wp))
-            for a, b in zip(contacts[:-1], contacts[1:], strict=True):
-                motions.append(a)
-                motions.append(self._transit(a, b, T_wp))
-            motions.append(contacts[-1])
-            motions.append(self._retreat(contacts[-1], T_wp))
-        else:
+        # the stages of trajectory.yaml ``pipeline`` (core/paths/pass_stages.py): by default
+        # raster, touch-up, dabs, repositioning (approach, transits, retreat)
+        draft = PassDraft(ids, T_wp, q0)
+        for stage in self.pipeline:
+            stage.run(self, draft)
+        contacts, failed, notes, motions = draft.contacts, draft.failed, draft.notes, draft.motions
+        if not contacts:
             notes.append('no contact segment: nothing of the pass is reachable')
         # 4. coverage of the contact segments, unreachable patches
         cov = coverage_report(self.mesh, ids, [m.segment.points for m in contacts],
