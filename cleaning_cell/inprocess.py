@@ -118,7 +118,9 @@ class InProcessCell:
             settings_from_config,
         )
         from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
+        from cleaning_cell.core.setups.candidate_executor import make_executor  # noqa: PLC0415
         from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
+        from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
 
         self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
         self.mesh, self.sim = mesh, sim
@@ -126,8 +128,9 @@ class InProcessCell:
         self.holder = load_robot('holder', self.cell_cfg)
         self.observer = StainObserver.from_config(mesh, load_config('perception.yaml'),
                                                   self.cell_cfg)
-        self.planner = SetupPlanner.from_config(
-            load_config('planner.yaml').section('setup_planner.ros__parameters'), self.cell_cfg)
+        planner_cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')
+        self.planner = SetupPlanner.from_config(planner_cfg, self.cell_cfg)
+        self.planner.executor = make_executor(executor_settings_from_config(planner_cfg))
         self.process = process_from_config(load_config('process.yaml'))
         settings = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg)
         self.grasp = grasp_from_config(self.cell_cfg)

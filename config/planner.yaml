@@ -72,6 +72,18 @@ setup_planner:
                                         # path IK reaches clear (demo_bowl_single: 20 % of the
                                         # stain left uncoverable); see the README
 
+    # Where candidate setups are evaluated (README "Setup planning on more cores"): serial (this
+    # process) | processes (local worker processes) | dask (a dask.distributed cluster). The
+    # plan is the same whichever evaluates (the setups of a grid or a hierarchical level are
+    # independent; results are read in the serial order).
+    executor:
+      kind: serial
+      workers: 0                        # processes, or dask's LocalCluster: 0 = one per core
+      scheduler: ''                     # dask: the scheduler, tcp://host:8786; '' = start a
+                                        #   LocalCluster of `workers` processes on this host
+      min_unit: 16                      # fewest setups per work unit (per-task overhead < 10 %)
+      unit_size: 0                      # setups per work unit; 0 = about 4 units per worker
+
     # The holding arm must present the part: a setup whose flange pose (through cell.yaml
     # grasp) has no IK solution on the holder reaches nothing.
     holder:

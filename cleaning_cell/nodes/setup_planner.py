@@ -37,6 +37,11 @@ from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.geometry.mesh import MeshError  # open3d loaded before the node exists
 from cleaning_cell.core.geometry.parts import node_part_mesh
+from cleaning_cell.core.setups.candidate_executor import (
+    CandidateExecutor,
+    ExecutorSettings,
+    make_executor,
+)
 from cleaning_cell.core.setups.cost_model import cost_model_from_config
 from cleaning_cell.core.setups.setup_planning import (
     Part,
@@ -47,6 +52,7 @@ from cleaning_cell.core.setups.setup_planning import (
     settings_from_config,
 )
 from cleaning_cell.core.setups.setup_space import setup_space_from_config
+from cleaning_cell.executor_config import executor_settings_from_config
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import LATCHED
 
@@ -72,6 +78,10 @@ RANGES = {
                           3600.0),
     'search.confirm_rounds': ('most replans after the exact check drops a patch', 1, 20),
     'holder.ik_seeds': ('random restarts of the holder pose IK', 0, 100),
+    'executor.workers': ('worker processes (processes, dask LocalCluster); 0 = one per core',
+                         0, 4096),
+    'executor.min_unit': ('fewest setups per work unit', 1, 1_000_000),
+    'executor.unit_size': ('setups per work unit; 0 = auto', 0, 1_000_000),
 }
 TEXT = {
     'space.axes': 'setup axes: x, y, z (m), alpha, beta, gamma (rad, about z, y, x)',
@@ -93,6 +103,8 @@ TEXT = {
     'part_folder': 'a prepared part folder (tools.prepare_part): its mesh.ply',
     'mesh_file': 'a part mesh file (triangle index = patch id)',
     'plan_on_stain': 'plan whenever a new stain map arrives',
+    'executor.kind': 'where candidate setups are evaluated: serial | processes | dask',
+    'executor.scheduler': "dask scheduler address (tcp://host:8786); '' = a LocalCluster",
 }
 PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5),
@@ -149,6 +161,7 @@ def check_planner_config(cfg: Config) -> None:
     space = setup_space_from_config(cfg)
     settings = settings_from_config(cfg)
     cost_model_from_config(cfg, load_config('cell.yaml'))
+    executor_settings_from_config(cfg)
     if settings.sampler == 'hierarchical' and len(settings.coarse_counts) != space.dim:
         raise ConfigError(f'{cfg.source}: field \'sampling.coarse_counts\': needs {space.dim} '
                           f'values ({", ".join(space.names)}), got {list(settings.coarse_counts)}')
@@ -184,6 +197,8 @@ class SetupPlannerNode(Node):
         self._stain_error = ''                          # why the last map was rejected
         self._part_pose: np.ndarray | None = None
         self._plan: SetupPlan | None = None
+        self._executor: CandidateExecutor | None = None   # made at the first plan
+        self._executor_settings: ExecutorSettings | None = None
         group = ReentrantCallbackGroup()
         self._planning = MutuallyExclusiveCallbackGroup()
         self.create_subscription(PointCloud2, 'stain/patches', self.on_stain, LATCHED,
@@ -264,10 +279,29 @@ class SetupPlannerNode(Node):
             if self._planner is None:
                 planner = SetupPlanner.from_config(self._config(), self.cell)
                 planner.cancelled = self._closing.is_set
+                planner.executor = self._get_executor()
                 if planner.settings.confirm_collision:     # the cell's collision model
                     planner.contact_check = self._contact_check()
                 self._planner = planner
             return self._planner
+
+    def _get_executor(self) -> CandidateExecutor:
+        """The candidate executor of ``executor.*``, kept across plans (a pool's workers
+        start once); remade when those parameters changed. Called under ``_lock``."""
+        settings = executor_settings_from_config(self._config())
+        if self._executor is None or settings != self._executor_settings:
+            if self._executor is not None:
+                self._executor.close()
+            self._executor = make_executor(settings)
+            self._executor_settings = settings
+            self.get_logger().info(f'candidate setups evaluated by {self._executor.describe()}')
+        return self._executor
+
+    def shutdown(self) -> None:
+        """Stop the executor's workers (run_node calls this after the last callback)."""
+        if self._executor is not None:
+            self._executor.close()
+            self._executor = None
 
     def _contact_check(self):
         """The exact check's collision test (core/setups/setup_planning.make_contact_check) on the

@@ -23,6 +23,8 @@ from cleaning_cell.core.setups.cost_model import (
     cost_model_from_config,
     sequence_time,
 )
+from cleaning_cell.core.setups.candidate_executor import CandidateExecutor
+from cleaning_cell.core.setups.parallel_sampling import ParallelReach
 from cleaning_cell.core.setups.setup_milp import solve_milp
 from cleaning_cell.core.setups.setup_sampling import (
     DESCENT_VARIANTS,
@@ -587,6 +589,9 @@ class SetupPlanner:
         #: model), so that a patch the arm reaches only through the holder or the table goes
         #: to another setup
         self.contact_check: ContactCheck | None = None
+        #: where candidate setups are evaluated (candidate_executor.make_executor; None or
+        #: serial: here, one after another); the caller owns and closes it
+        self.executor: CandidateExecutor | None = None
 
     @classmethod
     def from_config(cls, planner: Config, cell: Config,
@@ -635,13 +640,20 @@ class SetupPlanner:
             fn = make_reach_fn(self.space, pr, ids.size,
                                self._holder if self.holder_ok is not None else None)
 
-            def timed(sample: NDArray[np.float64]) -> NDArray[np.bool_]:
+            def poll() -> None:
                 if self.cancelled():
                     raise PlanCancelledError('planning cancelled')
                 if deadline is not None and time.perf_counter() > deadline:
                     raise _SamplingTimeError
+
+            def timed(sample: NDArray[np.float64]) -> NDArray[np.bool_]:
+                poll()
                 return fn(sample)
             counting = CountingReach(self.space, timed)
+            if self.executor is not None and self.executor.kind != 'serial':
+                # the same function, without this planner's caches (pickled to the workers)
+                counting.parallel = ParallelReach(
+                    self.executor, make_reach_fn(self.space, pr, ids.size, self.holder_ok), poll)
             self.sampling_note = ''
             try:
                 full = sample_candidates(self.space, counting, self.settings, None,

@@ -49,6 +49,9 @@ class CountingReach:
         self.fn = fn
         self.store: dict = {} if store is None else store
         self._mine: dict = {}                 # key -> normalised sample, in call order
+        #: evaluates many setups at once on an executor (parallel_sampling.ParallelReach);
+        #: None: every setup is computed here when asked
+        self.parallel = None
 
     @property
     def n_rfc(self) -> int:
@@ -67,6 +70,23 @@ class CountingReach:
             out.setflags(write=False)
             self.store[k] = out
         return out
+
+    def record(self, sample: ArrayLike, cover: ArrayLike) -> None:
+        """Count ``sample`` as asked, with ``cover`` computed elsewhere (a worker's descent,
+        replayed in the order the serial run asks)."""
+        s = self.space.normalize(sample)
+        k = self.space.key(s)
+        self._mine.setdefault(k, s)
+        if k not in self.store:
+            c = np.asarray(cover, dtype=bool).copy()
+            c.setflags(write=False)
+            self.store[k] = c
+
+    def prefetch(self, samples: Sequence[ArrayLike]) -> None:
+        """Compute the setups not yet known on :attr:`parallel` (no-op without it); they are
+        counted only when asked."""
+        if self.parallel is not None:
+            self.parallel.prefetch(self, samples)
 
     def evaluated(self, since: int = 0) -> tuple[list, list]:
         """(samples, covers) of the distinct setups this wrapper was asked about, in call
@@ -273,6 +293,19 @@ def descend(space: SetupSpace, reach: ReachFn | CountingReach, start: ArrayLike,
     return x, cover
 
 
+def descend_many(space: SetupSpace, reach: CountingReach, starts: Sequence[ArrayLike],
+                 variant: str, steps: ArrayLike, weights: ArrayLike | None = None,
+                 max_iter: int = 100) -> list[Callable[[], tuple[NDArray, NDArray]]]:
+    """One thunk per start giving :func:`descend`'s (sample, cover), to be called in order
+    (a caller may skip some). Serial: each thunk descends when called. With
+    ``reach.parallel``: the descents run on its executor and each thunk replays its descent's
+    reachability calls into ``reach`` in the serial order (same n_rfc, same results)."""
+    if reach.parallel is not None:
+        return reach.parallel.descents(space, reach, starts, variant, steps, weights, max_iter)
+    return [lambda s=s: descend(space, reach, s, variant, steps, weights, max_iter)
+            for s in starts]
+
+
 # --------------------------------------------------------------------------- samplers
 
 def _collect(space: SetupSpace, samples: list, covers: list, keys: set,
@@ -302,6 +335,7 @@ def fine_uniform(space: SetupSpace, reach: ReachFn | CountingReach,
     reach = as_counting(space, reach)
     start = reach.n_rfc
     grid = space.grid(counts)
+    reach.prefetch(grid)
     covers = [reach(s) for s in grid]
     n_p = covers[0].size if covers else 0
     out = _as_candidates(space, list(grid), covers, n_p, reach.n_rfc - start, 'fine_uniform')
@@ -344,13 +378,16 @@ def hierarchical(space: SetupSpace, reach: ReachFn | CountingReach, coarse_count
     tgt = None
     spent = False
     while True:
-        for s in space.grid(counts):
+        level = [s for s in space.grid(counts)
+                 if space.key(s) not in seen and space.key(s) not in keys]
+        runs = descend_many(space, reach, level, descent, steps if steps is not None
+                            else np.ones(space.dim), weights, max_iter)
+        for s, run in zip(level, runs, strict=True):
             k = space.key(s)
             if k in seen or k in keys:
                 continue
             seen.add(k)
-            x, c = descend(space, reach, s, descent, steps if steps is not None
-                           else np.ones(space.dim), weights, max_iter)
+            x, c = run()
             _collect(space, samples, covers, keys, x, c)
             if max_rfc is not None and reach.n_rfc - start >= max_rfc:
                 spent = True
