@@ -19,6 +19,7 @@ NODES = [
 ]
 TOOLS = [
     'prepare_part = cleaning_cell.tools.prepare_part:main',
+    'plan_parts = cleaning_cell.tools.plan_parts:main',
     'job_client = cleaning_cell.tools.job_client:main',
     'learn_parameters = cleaning_cell.tools.learn_parameters:main',
     'record_job = cleaning_cell.tools.recorder:main',

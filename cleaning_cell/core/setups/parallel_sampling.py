@@ -33,15 +33,15 @@ def reach_unit(ctx: _ReachContext, samples: list) -> tuple[NDArray[np.uint8], in
     return np.packbits(covers, axis=1), int(covers.shape[1])
 
 
-class _Stop(Exception):
+class _LookupStopError(Exception):
     """A lookup descent went far enough past its first unknown setup."""
 
 
 class _Lookup:
     """A reach function that only looks up ``store``: an unknown setup is recorded in
-    ``missing`` and answered with nothing reached; ``slack`` asks after the first unknown one
-    it raises _Stop (the rest of that climb step's neighbours are recorded too, the steps
-    after it would follow a made-up answer)."""
+    ``missing`` and answered with nothing reached; ``slack`` asks after the first unknown
+    one it raises _LookupStopError (the rest of that climb step's neighbours are recorded
+    too, the steps after it would follow a made-up answer)."""
 
     def __init__(self, space: SetupSpace, store: dict, n_patches: int, slack: int):
         self.space, self.store, self.slack = space, store, slack
@@ -53,7 +53,7 @@ class _Lookup:
         if self.after >= 0:
             self.after += 1
             if self.after > self.slack:
-                raise _Stop
+                raise _LookupStopError
         x = self.space.normalize(sample)
         k = self.space.key(x)
         c = self.store.get(k)
@@ -117,7 +117,7 @@ class ParallelReach:
                     look = _Lookup(space, reach.store, n_p, slack)
                     try:
                         descend(space, look, starts[i], variant, steps, weights, max_iter)
-                    except _Stop:
+                    except _LookupStopError:
                         pass
                     if look.missing:
                         missing.update(look.missing)

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.transforms import apply, invert, make_transform, rotate
+from cleaning_cell.core.setups.candidate_executor import CandidateExecutor
 from cleaning_cell.core.setups.cost_model import (
     CostModel,
     CoverProblem,
@@ -23,7 +24,6 @@ from cleaning_cell.core.setups.cost_model import (
     cost_model_from_config,
     sequence_time,
 )
-from cleaning_cell.core.setups.candidate_executor import CandidateExecutor
 from cleaning_cell.core.setups.parallel_sampling import ParallelReach
 from cleaning_cell.core.setups.setup_milp import solve_milp
 from cleaning_cell.core.setups.setup_sampling import (
