@@ -148,6 +148,7 @@ class Case:
     passes: np.ndarray
     fine_counts: list
     results: dict = field(default_factory=dict)
+    raw: object = None             # sample -> (P,) bool, untimed and picklable (the workers')
 
     def reach(self) -> CountingReach:
         """A fresh counting wrapper over the shared store (its own n_rfc)."""
@@ -177,7 +178,7 @@ def make_case(robot_name: str, surface: str) -> Case:
         return out
 
     return Case(robot_name, surface, space, timed, store, mesh.face_areas[ids],
-                stain[ids].astype(np.int64), space.counts_for_steps(FINE_STEPS))
+                stain[ids].astype(np.int64), space.counts_for_steps(FINE_STEPS), raw=raw)
 
 
 def main_collect(robots, surfaces) -> None:
@@ -510,6 +511,142 @@ def criteria(results: dict) -> list[str]:
     return lines
 
 
+# --------------------------------------------------------------------------- executor scaling
+
+SCALING_WORKERS = (1, 2)
+EXTRAPOLATE = (16, 64)
+
+
+def _worker_cpu(ex) -> float:
+    """CPU s (user + system) the executor's worker processes used so far."""
+    import psutil  # noqa: PLC0415
+
+    total = 0.0
+    for pid in ex.worker_pids():
+        try:
+            t = psutil.Process(pid).cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def run_scaling_case(case: Case, workers: int) -> dict:
+    """Fine-uniform sampling of ``case`` computed (no reach cache) on ``workers`` local
+    processes: the parallel part (every grid setup, in work units) and the serial rest (the
+    sampler reading the results, dominance elimination) timed apart."""
+    import os  # noqa: PLC0415
+    import resource  # noqa: PLC0415
+
+    from cleaning_cell.core.setups.candidate_executor import (  # noqa: PLC0415
+        ExecutorSettings,
+        make_executor,
+        measure_overhead,
+    )
+    from cleaning_cell.core.setups.parallel_sampling import ParallelReach  # noqa: PLC0415
+
+    ex = make_executor(ExecutorSettings('processes', workers))
+    try:
+        empty = measure_overhead(ex, 200)                  # also starts the workers
+        reach = CountingReach(case.space, case.raw)
+        reach.parallel = ParallelReach(ex, case.raw)
+        grid = case.space.grid(case.fine_counts)
+        load0 = os.getloadavg()[0]
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        wcpu0 = _worker_cpu(ex)
+        t0 = time.perf_counter()
+        reach.prefetch(grid)
+        t_par = time.perf_counter() - t0
+        units = list(ex.unit_times)
+        cands = fine_uniform(case.space, reach, case.fine_counts)
+        wall = time.perf_counter() - t0
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
+               + _worker_cpu(ex) - wcpu0)
+        load1 = os.getloadavg()[0]
+    finally:
+        ex.close()
+    work = sum(units)
+    return {'workers': workers, 'wall': wall, 'parallel': t_par, 'serial': wall - t_par,
+            'cpu': cpu, 'work': work, 'units': len(units), 'n_rfc': cands.n_rfc,
+            'overhead': max(workers * t_par - work, 0.0) / max(len(units), 1),
+            'empty': empty, 'load': (load0, load1), 'candidates': cands}
+
+
+def scaling_report(rows: list, cases: list, command: str) -> str:
+    """The setup_scaling section: measured 1- and 2-worker runs, per-task cost, extrapolation."""
+    out = ['## Setup planning on more workers (fine uniform, local processes)', '',
+           f'`{command}`: the fine-uniform candidates (21 x 21 x 36 = 15876 setups) computed, '
+           'not read from the reach cache, on 1 and 2 local worker processes '
+           '(`executor.kind: processes`, auto work units: 4 per worker). Wall = the '
+           'fine_uniform call; parallel = the grid evaluated in work units; serial = the rest '
+           '(reading the results, dominance elimination) in the planner process; CPU = planner '
+           'process + workers; work = worker seconds inside the units. Per-task overhead = '
+           '(workers x parallel wall - work) / units (submission, pickling, transfer, '
+           'waiting for the slowest unit); empty task = the same measured with empty units. '
+           f'Cases: {", ".join(cases)}.', '',
+           '| case | workers | wall s | parallel s | serial s | CPU s | work s | units | '
+           'per-task overhead s | overhead / unit | empty task ms | speed-up | load avg '
+           'before / after | same candidates |',
+           '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+    for case, res in rows:
+        base = res[0]
+        for r in res:
+            same = (np.array_equal(r['candidates'].samples, base['candidates'].samples)
+                    and np.array_equal(r['candidates'].cover, base['candidates'].cover))
+            per_unit = r['work'] / max(r['units'], 1)
+            out.append(
+                f'| {case} | {r["workers"]} | {fmt_s(r["wall"])} | {fmt_s(r["parallel"])} | '
+                f'{fmt_s(r["serial"])} | {fmt_s(r["cpu"])} | {fmt_s(r["work"])} | {r["units"]}'
+                f' | {r["overhead"]:.3f} | {r["overhead"] / per_unit:.1%} | '
+                f'{r["empty"] * 1e3:.2f} | {base["wall"] / r["wall"]:.2f}x | '
+                f'{r["load"][0]:.1f} / {r["load"][1]:.1f} | {"yes" if same else "NO"} |')
+    out += ['', '**Extrapolated** (not measured): T(N) = serial + (work_1 + 4 N o) / N, '
+            'with work_1 and serial from the 1-worker run, o the per-task overhead of the '
+            '2-worker run and 4 N work units; assumes every worker as fast as one core here '
+            '(no memory or network contention), the per-task cost of the cluster as measured '
+            'locally (a remote dask scheduler adds a network round trip per unit, '
+            'milliseconds over a LAN), and the same serial part '
+            '(Amdahl, serial fraction f = serial / wall of the 1-worker run).', '',
+            '| case | serial fraction f | ' + ' | '.join(f'T({n}) s | speed-up {n}'
+                                                      for n in EXTRAPOLATE) + ' |',
+            '|---|---|' + '---|---|' * len(EXTRAPOLATE)]
+    for case, res in rows:
+        one, two = res[0], res[-1]
+        f = one['serial'] / one['wall']
+        cells = []
+        for n in EXTRAPOLATE:
+            t = one['serial'] + (one['work'] + 4 * n * two['overhead']) / n
+            cells += [fmt_s(t), f'{one["wall"] / t:.1f}x']
+        out.append(f'| {case} | {f:.3f} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(out)
+
+
+def main_scaling(robots, surfaces, command: str, write: bool) -> int:
+    rows = []
+    for r in robots:
+        for sfc in surfaces:
+            case = make_case(r, sfc)
+            res = []
+            for w in SCALING_WORKERS:
+                got = run_scaling_case(case, w)
+                res.append(got)
+                print(f'{r:8s} {sfc:13s} {w} workers: wall {got["wall"]:.1f} s (parallel '
+                      f'{got["parallel"]:.1f}, serial {got["serial"]:.2f}), CPU '
+                      f'{got["cpu"]:.1f} s, {got["units"]} units, per-task overhead '
+                      f'{got["overhead"] * 1e3:.1f} ms (empty {got["empty"] * 1e3:.2f} ms), '
+                      f'speed-up {res[0]["wall"] / got["wall"]:.2f}x, load '
+                      f'{got["load"][0]:.1f}/{got["load"][1]:.1f}', flush=True)
+            rows.append((f'{r} {sfc}', res))
+    body = scaling_report(rows, [c for c, _ in rows], command)
+    if write:
+        write_section('setup_scaling', body)
+        print(f'wrote the setup_scaling section of {BENCHMARKS}')
+    else:
+        print(body)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--quick', action='store_true', help='fewer trials and smaller limits')
@@ -519,8 +656,18 @@ def main(argv=None) -> int:
     ap.add_argument('--iv-budget', type=float, default=120.0,
                     help='s of Table IV trials per (case, descent, candidates)')
     ap.add_argument('--no-write', action='store_true', help='print, do not write BENCHMARKS.md')
+    ap.add_argument('--scaling', action='store_true',
+                    help='only the fine-uniform cases on 1 and 2 local worker processes '
+                         '(computed, not cached): the setup_scaling section')
     a = ap.parse_args(argv)
     robots, surfaces = a.robots.split(','), a.surfaces.split(',')
+    if a.scaling:
+        cmd = 'python bench/setup_planning.py --scaling'
+        if a.robots != ','.join(ROBOTS):
+            cmd += f' --robots {a.robots}'
+        if a.surfaces != ','.join(SURFACES):
+            cmd += f' --surfaces {a.surfaces}'
+        return main_scaling(robots, surfaces, cmd, not a.no_write)
     if a.collect:
         main_collect(robots, surfaces)
         return 0

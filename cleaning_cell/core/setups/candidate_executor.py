@@ -226,6 +226,10 @@ class ProcessExecutor(_PoolExecutor):
     def n_workers(self) -> int:
         return self._workers
 
+    def worker_pids(self) -> list[int]:
+        """Process ids of the workers started so far."""
+        return [p.pid for p in list(self._pool._processes.values())]
+
     def _submit(self, task, token, payload, items):
         return self._pool.submit(_run_unit, task, token, payload, items)
 
