@@ -601,6 +601,16 @@ def scaling_report(rows: list, cases: list, command: str) -> str:
                 f' | {r["overhead"]:.3f} | {r["overhead"] / per_unit:.1%} | '
                 f'{r["empty"] * 1e3:.2f} | {base["wall"] / r["wall"]:.2f}x | '
                 f'{r["load"][0]:.1f} / {r["load"][1]:.1f} | {"yes" if same else "NO"} |')
+    import os  # noqa: PLC0415
+
+    cores = os.cpu_count() or 1
+    worst = max(max(r['load']) for _, res in rows for r in res)
+    if worst > 0.5 * cores:
+        out += ['', f'**The machine was shared while this ran** (load average up to {worst:.1f} '
+                f'on {cores} cores, mostly other users\' jobs): wall and work seconds include '
+                'waiting for a core, the workers got less than a core each (CPU s < wall s), '
+                'so the 2-worker speed-up says more about the other load than about this '
+                f'code. Re-run on a quiet machine: `{command}`.']
     out += ['', '**Extrapolated** (not measured): T(N) = serial + (work_1 + 4 N o) / N, '
             'with work_1 and serial from the 1-worker run, o the per-task overhead of the '
             '2-worker run and 4 N work units; assumes every worker as fast as one core here '

@@ -22,30 +22,31 @@ from cleaning_cell.core.setups.candidate_executor import (
 from cleaning_cell.core.setups.cost_model import CostModel
 from cleaning_cell.core.setups.parallel_sampling import ParallelReach
 from cleaning_cell.core.setups.setup_planning import (
+    Part,
     PlannerSettings,
     SetupPlanner,
     make_patch_reach,
     make_reach_fn,
-    part_from_stain,
 )
 from cleaning_cell.core.setups.setup_sampling import CountingReach, fine_uniform, hierarchical
 from cleaning_cell.core.setups.setup_space import default_space
 from cleaning_cell.executor_config import executor_settings_from_config
 
 COST = CostModel(setup_time=30.0, tool_width=0.032, tool_speed=0.02, reposition_time=10.0)
-STEPS = (0.05, 0.05, math.radians(10.0))
+STEPS = (0.1, 0.1, math.radians(30.0))      # descent steps: short descents, a quick test
 
 
 class Case:
     """The iiwa on the Schwefel surface of bench/setup_planning.py (its placement): a real,
-    picklable reachability function of 4200 stained patches."""
+    picklable reachability function over every 8th of its 4200 stained patches (525: a
+    setup costs about 1 ms, so the file runs in seconds)."""
 
     def __init__(self):
         robot = load_robot('iiwa')
         self.reach = make_reachability(robot, 'fast', 10.0)
         self.mesh = make_surface('schwefel')
         self.stain = stain_for('schwefel', self.mesh)
-        self.ids = np.flatnonzero(self.stain > 0)
+        self.ids = np.flatnonzero(self.stain > 0)[::8]
         self.space = default_space(make_transform((0.0, -0.5, 0.0)),
                                    make_transform((0.0, 0.0, -0.2)))
         pr = make_patch_reach(self.reach, self.mesh, self.ids, np.eye(4))
@@ -116,7 +117,7 @@ def test_the_planner_on_a_local_cluster_plans_what_serial_plans(case, executors)
     settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
                                fine_step=0.25, fine_step_angle=math.pi / 2, descent='CA_XY',
                                time_limit=600.0, confirm='none')
-    part = part_from_stain(case.mesh, case.stain)
+    part = Part(case.mesh, case.ids, case.stain[case.ids], case.mesh.face_areas[case.ids])
     plans = []
     for ex in (None, executors['dask']):
         planner = SetupPlanner(case.space, COST, settings, case.reach, np.eye(4))
