@@ -114,9 +114,8 @@ def test_hierarchical_descents_are_identical_to_serial(case, executors, kind, ma
 
 
 def test_the_planner_on_a_local_cluster_plans_what_serial_plans(case, executors):
-    settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
-                               fine_step=0.25, fine_step_angle=math.pi / 2, descent='CA_XY',
-                               time_limit=600.0, confirm='none')
+    settings = PlannerSettings(sampler='fine_uniform', fine_step=0.25,
+                               fine_step_angle=math.pi / 2, time_limit=600.0, confirm='none')
     part = Part(case.mesh, case.ids, case.stain[case.ids], case.mesh.face_areas[case.ids])
     plans = []
     for ex in (None, executors['dask']):
