@@ -189,6 +189,14 @@ def write_summary(out: Path, records: list[dict], pending: list[str]) -> None:
     atomic_write(out / 'summary.md', lambda f: f.write(md_text))
 
 
+def make_planner(planner_cfg: Config, cell: Config):
+    """The setup planner of these settings (a fresh one per part: its candidates cache is
+    per part)."""
+    from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
+
+    return SetupPlanner.from_config(planner_cfg, cell)
+
+
 def load_part(entry: Entry):
     from cleaning_cell.core.geometry.parts import build_part, load_prepared_part  # noqa: PLC0415
 
@@ -219,15 +227,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         entries = catalogue(a.parts, a.folder, a.list)
         planner_cfg = planner_config(a.config, sets)
-        from cleaning_cell.core.setups.setup_planning import (  # noqa: PLC0415
-            SetupPlanner,
-            part_from_stain,
-        )
+        from cleaning_cell.core.setups.setup_planning import part_from_stain  # noqa: PLC0415
         from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
 
         exec_settings = executor_settings_from_config(planner_cfg)
         cell = load_config('cell.yaml')
-        SetupPlanner.from_config(planner_cfg, cell)        # every planner field checked now
+        make_planner(planner_cfg, cell)                    # every planner field checked now
         parts = {e.name: load_part(e) for e in entries}
     except (ConfigError, MeshError, ValueError) as exc:
         print(f'plan_parts: {exc}', file=sys.stderr, flush=True)
@@ -254,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f'plan_parts: {e.name}: inputs changed since {path}, planning again',
                           flush=True)
                 part = part_from_stain(prepared.mesh, prepared.stain)
-                planner = SetupPlanner.from_config(planner_cfg, cell)
+                planner = make_planner(planner_cfg, cell)
                 planner.executor = executor
                 t0 = time.perf_counter()
                 plan = planner.plan(part)
