@@ -22,6 +22,7 @@ from cleaning_cell.core.params.experiment import (
     stroke_performance,
 )
 from cleaning_cell.core.params.gp import (
+    MIN_LENGTH_SCALE,
     PerformanceGP,
     candidate_set,
     latin_hypercube,
@@ -137,6 +138,21 @@ def test_the_choice_keeps_p_th_and_falls_back_to_ei():
     # nothing can reach Y_th = 1.0 with 99.99 %: the filter is dropped, the max EI is run
     sel = select_next(gp, C, 1.0, 0.9999, float(gp.predict(U)[0].max()))
     assert sel.n_feasible == 0 and 'max EI of all' in sel.rule
+
+
+def test_the_gp_does_not_fit_the_noise_with_a_short_length_scale():
+    # 12 experiments, 40 % of them cleaning nothing, with measurement noise (the coupon's
+    # landscape in miniature): maximum likelihood with a length scale allowed down to 0.03
+    # takes 0.058 here; the GP keeps every length scale at or above MIN_LENGTH_SCALE
+    rng = np.random.default_rng(4)
+    U = rng.random((12, 5))
+    y = np.where(rng.random(12) < 0.4, 0.0, 0.3 + 0.2 * U[:, 1]) + rng.normal(0, 0.03, 12)
+    gp = PerformanceGP(5, seed=1).fit(U, y)
+    assert MIN_LENGTH_SCALE == 0.1
+    assert gp.length_scales().min() >= MIN_LENGTH_SCALE - 1e-12
+    loose = PerformanceGP(5, seed=1)
+    loose.gp.kernel.k1.k2.length_scale_bounds = (0.03, 20.0)
+    assert loose.fit(U, y).length_scales().min() < 0.07
 
 
 def test_a_campaign_stays_in_bounds_learns_and_resumes_identically(tmp_path):

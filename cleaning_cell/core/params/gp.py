@@ -3,8 +3,8 @@ and the selection of the next experiment.
 
 The GP works on the unit cube (inputs scaled to their bounds): scikit-learn's
 GaussianProcessRegressor with a constant x anisotropic Matern(nu = 5/2) kernel (one length scale
-per parameter) plus a WhiteKernel (the run-to-run noise of an experiment), normalised targets,
-hyperparameters by maximum likelihood with seeded restarts.
+per parameter, at least :data:`MIN_LENGTH_SCALE`) plus a WhiteKernel (the run-to-run noise of an
+experiment), normalised targets, hyperparameters by maximum likelihood with seeded restarts.
 
 Exploration: a seeded Latin hypercube (scipy.stats.qmc) of ``n_explore`` points.
 Exploitation (the paper's rule): of a dense candidate set, keep those whose probability of
@@ -54,6 +54,14 @@ def candidate_set(n: int, dim: int, seed: int, around: ArrayLike | None = None,
     return np.vstack([glob, np.clip(loc, 0.0, 1.0)])
 
 
+#: Least length scale (unit cube). With ~10-20 noisy experiments in 5 dimensions, maximum
+#: likelihood otherwise explains the run-to-run noise by a length scale of a few hundredths
+#: in one parameter with the white noise at its lower bound (seen on the coupon: 0.048 in
+#: stiffness, noise 1e-4): the GP then predicts the prior mean between the experiments and
+#: exploitation wanders. 0.1 (a tenth of a bound's range) keeps it from fitting the noise.
+MIN_LENGTH_SCALE = 0.1
+
+
 class PerformanceGP:
     """GP of one objective over the unit cube (d,). ``fit`` then ``predict``."""
 
@@ -66,8 +74,8 @@ class PerformanceGP:
         )
 
         kernel = (ConstantKernel(1.0, (1e-2, 1e2))
-                  * Matern(length_scale=np.full(dim, 0.3), length_scale_bounds=(0.03, 20.0),
-                           nu=2.5)
+                  * Matern(length_scale=np.full(dim, 0.3),
+                           length_scale_bounds=(MIN_LENGTH_SCALE, 20.0), nu=2.5)
                   + WhiteKernel(noise_level=1e-2, noise_level_bounds=(1e-4, 1.0)))
         self.dim = dim
         self.gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True,
