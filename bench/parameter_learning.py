@@ -143,6 +143,24 @@ def summarise(exps: list[dict], truth: TrueModel, space, y_th: float, opt: float
             'obs_minus_true': [e['c_p'] - t for e, t in zip(exps, trues, strict=True)]}
 
 
+def repeat_optimum(runner, cell, process, layer: float, n: int) -> None:
+    """Evaluation only: the same parameter set n times on the in-process cell; per run the
+    observed C_p (perception) and the sim's actual C_p (its stain thickness after the stroke,
+    clean below half a layer, over the same region)."""
+    paint = cell.sim.thickness() / layer
+    reg = runner.region & (paint > 0.5)
+    obs, act = [], []
+    for k in range(n):
+        r = runner.run(process)
+        th = cell.sim.thickness() / layer
+        obs.append(r.c_p)
+        act.append(float(runner.areas[reg & (th < 0.5)].sum() / runner.areas[reg].sum()))
+        print(f'run {k + 1}: observed C_p {obs[-1]:.3f}, sim actual {act[-1]:.3f}', flush=True)
+    print(f'observed {min(obs):.3f}..{max(obs):.3f} (sd {np.std(obs):.3f}), sim actual '
+          f'{min(act):.3f}..{max(act):.3f} (sd {np.std(act):.3f}), median |observed - actual| '
+          f'{med([abs(a - b) for a, b in zip(obs, act, strict=True)]):.3f}')
+
+
 def med(values):
     return statistics.median(values) if values else float('nan')
 
@@ -155,7 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--methods', default='gp,random,grid')
     ap.add_argument('--no-write', action='store_true', help='do not write BENCHMARKS.md')
     ap.add_argument('--json', default=None, help='also write the raw results here')
+    ap.add_argument('--repeat-optimum', type=int, default=0, metavar='N',
+                    help='only run the model\'s optimum N times on the cell and print the '
+                         'observed and the sim\'s actual C_p of each (run-to-run spread)')
     args = ap.parse_args(argv)
+    if args.repeat_optimum and args.experiments != 'cell':
+        ap.error('--repeat-optimum runs on the cell: use it with --experiments cell')
     base = process_from_config(load_config('process.yaml'))
     lc = learning_from_config(load_config('learning.yaml'), base)
     sp = lc.space
@@ -171,6 +194,11 @@ def main(argv: list[str] | None = None) -> int:
 
         cell = InProcessCoupon(lc.part)
         cell_runner = StrokeExperiment(cell, cell.mesh.vertices, cell.mesh.faces, lc.stroke)
+    if args.repeat_optimum:
+        repeat_optimum(cell_runner, cell, sp.process([opt_x[n] for n in sp.names]),
+                       truth.layer, args.repeat_optimum)
+        cell.close()
+        return 0
     methods = args.methods.split(',')
     results: dict[str, list[dict]] = {m: [] for m in methods}
     load = []
