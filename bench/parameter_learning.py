@@ -145,17 +145,31 @@ def summarise(exps: list[dict], truth: TrueModel, space, y_th: float, opt: float
 
 def repeat_optimum(runner, cell, process, layer: float, n: int) -> None:
     """Evaluation only: the same parameter set n times on the in-process cell; per run the
-    observed C_p (perception) and the sim's actual C_p (its stain thickness after the stroke,
-    clean below half a layer, over the same region)."""
+    observed C_p (perception), the sim's actual C_p (its stain thickness after the stroke,
+    clean below half a layer, over the same region) and the error of perception's part pose
+    before the stroke (the pose the stroke is placed from), in the part frame."""
     paint = cell.sim.thickness() / layer
     reg = runner.region & (paint > 0.5)
+    observe, poses = cell.observe, []
+
+    def observe_and_compare():
+        out = observe()
+        poses.append(np.linalg.inv(cell.sim.world.part_pose()) @ out[0])
+        return out
+
+    cell.observe = observe_and_compare
     obs, act = [], []
     for k in range(n):
+        poses.clear()
         r = runner.run(process)
         th = cell.sim.thickness() / layer
         obs.append(r.c_p)
         act.append(float(runner.areas[reg & (th < 0.5)].sum() / runner.areas[reg].sum()))
-        print(f'run {k + 1}: observed C_p {obs[-1]:.3f}, sim actual {act[-1]:.3f}', flush=True)
+        err = 1000.0 * poses[0][:3, 3]
+        print(f'run {k + 1}: observed C_p {obs[-1]:.3f}, sim actual {act[-1]:.3f}; part pose '
+              f'error before the stroke x {err[0]:+.1f} y {err[1]:+.1f} z {err[2]:+.1f} mm',
+              flush=True)
+    cell.observe = observe
     print(f'observed {min(obs):.3f}..{max(obs):.3f} (sd {np.std(obs):.3f}), sim actual '
           f'{min(act):.3f}..{max(act):.3f} (sd {np.std(act):.3f}), median |observed - actual| '
           f'{med([abs(a - b) for a, b in zip(obs, act, strict=True)]):.3f}')
