@@ -8,11 +8,10 @@ import pytest
 from numpy.testing import assert_array_equal
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.geometry.stain import stain_for
+from cleaning_cell.configured import load_robot, stain_for
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.core.kinematics.registry import make_reachability
-from cleaning_cell.core.kinematics.robots import load_robot
 from cleaning_cell.core.setups.candidate_executor import (
     ExecutorSettings,
     make_executor,
