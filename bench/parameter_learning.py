@@ -35,9 +35,11 @@ sys.path.insert(0, str(ROOT))
 
 from bench.report import machine, markdown_table, write_section  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
-from cleaning_cell.core.params.campaign import Campaign, learning_from_config  # noqa: E402
+from cleaning_cell.core.params.campaign import Campaign  # noqa: E402
 from cleaning_cell.core.params.experiment import ExperimentResult, region_mask  # noqa: E402
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config  # noqa: E402
+from cleaning_cell.core.paths.oscillation import ProcessParameters  # noqa: E402
+from cleaning_cell.settings.params import learning_from_config  # noqa: E402
+from cleaning_cell.settings.paths import process_from_config  # noqa: E402
 
 
 class TrueModel:

@@ -46,13 +46,12 @@ from cleaning_cell.config import load_config  # noqa: E402
 from cleaning_cell.configured import load_robot  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import apply, make_transform, rotate  # noqa: E402
-from cleaning_cell.core.kinematics.reachability import (  # noqa: E402
-    cone_basis,
-    joint_margin_from_config,
-    reachable_patches,
-)
-from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: E402
+from cleaning_cell.core.kinematics.reachability import cone_basis, reachable_patches
 from cleaning_cell.core.kinematics.robots import RobotModel  # noqa: E402
+from cleaning_cell.settings.kinematics import (
+    joint_margin_from_config,
+    reachability_from_config,  # noqa: E402
+)
 
 SEED = 20240601
 

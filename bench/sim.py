@@ -18,7 +18,7 @@ from cleaning_cell.config import load_config
 from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.paths.oscillation import process_from_config
+from cleaning_cell.settings.paths import process_from_config
 from cleaning_cell.sim.cell import SimCell
 from cleaning_cell.sim.motion import solve_tcp_ik
 

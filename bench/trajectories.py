@@ -33,9 +33,9 @@ from cleaning_cell.configured import load_robot, pass_planner, setup_planner, st
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import invert, make_transform  # noqa: E402
 from cleaning_cell.core.kinematics.reachability import reachable_patches  # noqa: E402
-from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: E402
 from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner  # noqa: E402
 from cleaning_cell.core.paths.pass_sets import pass_patch_sets  # noqa: E402
+from cleaning_cell.settings.kinematics import reachability_from_config  # noqa: E402
 
 #: Part poses (world) of the synthetic surfaces' single setup; see test/test_coverage.py.
 SYNTHETIC = {

@@ -24,8 +24,11 @@ from cleaning_cell.core.geometry import stain as _stain
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.kinematics import robots as _robots
 from cleaning_cell.core.paths import pass_planner as _pp
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import ProcessParameters
 from cleaning_cell.core.perception import camera_model as _camera
+from cleaning_cell.settings import kinematics as _kin
+from cleaning_cell.settings import paths as _paths
+from cleaning_cell.settings.paths import process_from_config
 
 PathLike = str | os.PathLike
 
@@ -37,8 +40,8 @@ def load_process(path: PathLike = 'process.yaml', section: str = 'process') -> P
 
 def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
                with_tool: bool | None = None) -> _robots.RobotModel:
-    """:func:`core.kinematics.robots.load_robot` with cell.yaml (default)."""
-    return _robots.load_robot(spec, cfg if cfg is not None else load_config('cell.yaml'),
+    """:func:`settings.kinematics.load_robot` with cell.yaml (default)."""
+    return _kin.load_robot(spec, cfg if cfg is not None else load_config('cell.yaml'),
                               with_tool)
 
 
@@ -50,13 +53,13 @@ def camera_from_config(cfg: Config | None = None) -> _camera.CameraModel:
 def settings_from_config(traj: Config | None = None, cell: Config | None = None
                          ) -> _pp.TrajectorySettings:
     """TrajectorySettings of trajectory.yaml and cell.yaml (defaults)."""
-    return _pp.settings_from_config(traj if traj is not None else load_config('trajectory.yaml'),
+    return _paths.settings_from_config(traj if traj is not None else load_config('trajectory.yaml'),
                                     cell if cell is not None else load_config('cell.yaml'))
 
 
 def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
     """(4, 4) T_flange_part of cell.yaml (default) ``grasp``."""
-    return _pp.grasp_from_config(cell if cell is not None else load_config('cell.yaml'))
+    return _paths.grasp_from_config(cell if cell is not None else load_config('cell.yaml'))
 
 
 def pass_planner(mesh: PartMesh, cleaner: _robots.RobotModel | None = None,
@@ -68,9 +71,9 @@ def pass_planner(mesh: PartMesh, cleaner: _robots.RobotModel | None = None,
     cell.yaml, trajectory.yaml, process.yaml, the grasp of cell.yaml when a holder is)."""
     cell = load_config('cell.yaml')
     if holder is not None and T_flange_part is None:
-        T_flange_part = _pp.grasp_from_config(cell)
+        T_flange_part = _paths.grasp_from_config(cell)
     return _pp.PassPlanner(
-        mesh, cleaner if cleaner is not None else _robots.load_robot('cleaner', cell),
+        mesh, cleaner if cleaner is not None else _kin.load_robot('cleaner', cell),
         settings if settings is not None else settings_from_config(cell=cell),
         process if process is not None else load_process(),
         holder, T_flange_part)
@@ -80,11 +83,11 @@ def setup_planner(planner: Config | None = None, cell: Config | None = None,
                   tool_speed: float | None = None, settings=None):
     """A SetupPlanner from planner.yaml's ``setup_planner.ros__parameters``, cell.yaml and the
     process parameters' speed (defaults)."""
-    from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
+    from cleaning_cell.settings.setups import setup_planner as _setup_planner  # noqa: PLC0415
 
     if planner is None:
         planner = load_config('planner.yaml').section('setup_planner.ros__parameters')
-    return SetupPlanner.from_config(
+    return _setup_planner(
         planner, cell if cell is not None else load_config('cell.yaml'),
         tool_speed if tool_speed is not None else load_process().speed, settings)
 

@@ -114,12 +114,15 @@ class InProcessCell:
             load_robot,  # noqa: PLC0415
             settings_from_config,
         )
-        from cleaning_cell.core.paths.oscillation import process_from_config  # noqa: PLC0415
-        from cleaning_cell.core.paths.pass_planner import PassPlanner, arm_velocity_limits  # noqa: PLC0415
+        from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: PLC0415
         from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
         from cleaning_cell.core.setups.candidate_executor import make_executor  # noqa: PLC0415
-        from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
         from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
+        from cleaning_cell.settings.paths import (  # noqa: PLC0415
+            arm_velocity_limits,
+            process_from_config,
+        )
+        from cleaning_cell.settings.setups import setup_planner  # noqa: PLC0415
 
         self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
         self.mesh, self.sim = mesh, sim
@@ -129,7 +132,7 @@ class InProcessCell:
                                                   self.cell_cfg)
         self.process = process_from_config(load_config('process.yaml'))
         planner_cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')
-        self.planner = SetupPlanner.from_config(planner_cfg, self.cell_cfg, self.process.speed)
+        self.planner = setup_planner(planner_cfg, self.cell_cfg, self.process.speed)
         self.planner.executor = make_executor(executor_settings_from_config(planner_cfg))
         settings = settings_from_config(load_config('trajectory.yaml'), self.cell_cfg)
         self.grasp = grasp_from_config(self.cell_cfg)

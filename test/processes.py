@@ -1,7 +1,8 @@
 """Process parameters for tests: config/process.yaml's (the one source of the defaults) with
 some fields replaced."""
 from cleaning_cell.config import load_config
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import ProcessParameters
+from cleaning_cell.settings.paths import process_from_config
 
 BASE = process_from_config(load_config('process.yaml'))
 

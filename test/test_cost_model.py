@@ -9,10 +9,10 @@ from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.core.setups.cost_model import (
     CostModel,
     build_cover_problem,
-    cost_model_from_config,
     first_cover,
     sequence_time,
 )
+from cleaning_cell.settings.setups import cost_model_from_config
 
 COST = CostModel(setup_time=30.0, tool_width=0.02, tool_speed=0.05, reposition_time=10.0)
 RATE = 0.02 * 0.05                     # m^2/s

@@ -135,11 +135,10 @@ def test_the_package_has_no_import_cycle():
 
 def test_the_graph_sees_what_the_modules_import():
     graph = import_graph()
-    # module level, and function level (the setup planner loads the registry lazily)
+    # module level, and function level (configured loads the setups' config layer lazily)
     assert 'cleaning_cell.core.kinematics.reachability' in graph[
         'cleaning_cell.core.kinematics.registry']
-    assert 'cleaning_cell.core.kinematics.registry' in graph[
-        'cleaning_cell.core.setups.setup_planning']
+    assert 'cleaning_cell.settings.setups' in graph['cleaning_cell.configured']
     # `from cleaning_cell.core.geometry import parts` resolves to the module, not the package
     assert 'cleaning_cell.core.geometry.mesh' in graph['cleaning_cell.core.geometry.parts']
     # reachability.py imports neither robot module (the cycle removed in the re-layout)

@@ -14,8 +14,8 @@ from cleaning_cell.core.paths.oscillation import (
     ProcessParameters,
     driver_parameters,
     overlay_pattern,
-    process_from_config,
 )
+from cleaning_cell.settings.paths import process_from_config
 
 
 def straight_path(n=11, length=0.1, speed=0.05):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.paths.oscillation import process_from_config
+from cleaning_cell.settings.paths import process_from_config
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, StainState
 
 SIM = AbrasionConstants.from_config(load_config('sim.yaml'), 0.02)

@@ -9,12 +9,7 @@ import yaml
 from processes import process
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.params.campaign import (
-    Campaign,
-    CampaignError,
-    CampaignSettings,
-    learning_from_config,
-)
+from cleaning_cell.core.params.campaign import Campaign, CampaignError, CampaignSettings
 from cleaning_cell.core.params.experiment import (
     ExperimentError,
     ExperimentResult,
@@ -32,7 +27,9 @@ from cleaning_cell.core.params.gp import (
 )
 from cleaning_cell.core.params.report import learned_yaml, write_outputs
 from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError, ParamSpec
-from cleaning_cell.core.paths.oscillation import LIMITS, process_from_config
+from cleaning_cell.core.paths.oscillation import LIMITS
+from cleaning_cell.settings.params import learning_from_config
+from cleaning_cell.settings.paths import process_from_config
 
 BASE = process(speed=0.02)
 SPECS = [ParamSpec('speed', 0.005, 0.08, scale='log'), ParamSpec('normal_force', 2.0, 30.0),

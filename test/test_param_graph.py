@@ -10,7 +10,7 @@ import yaml
 from graph_utils import NodeProcess
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.paths.oscillation import process_from_config
+from cleaning_cell.settings.paths import process_from_config
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 

@@ -6,9 +6,10 @@ import json
 import pytest
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.params.campaign import Campaign, CampaignSettings, learning_from_config
+from cleaning_cell.core.params.campaign import Campaign, CampaignSettings
 from cleaning_cell.core.params.experiment import ExperimentError, StrokeExperiment
-from cleaning_cell.core.paths.oscillation import process_from_config
+from cleaning_cell.settings.params import learning_from_config
+from cleaning_cell.settings.paths import process_from_config
 from cleaning_cell.tools.learn_parameters import InProcessCoupon
 
 pytestmark = pytest.mark.slow

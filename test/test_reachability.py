@@ -17,7 +17,8 @@ from cleaning_cell.core.kinematics.reachability import (
     cone_basis,
     reachable_patches,
 )
-from cleaning_cell.core.kinematics.registry import make_reachability, reachability_from_config
+from cleaning_cell.core.kinematics.registry import make_reachability
+from cleaning_cell.settings.kinematics import reachability_from_config
 
 TOL = 10.0
 

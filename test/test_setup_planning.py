@@ -19,12 +19,12 @@ from cleaning_cell.core.setups.setup_planning import (
     part_from_stain,
     plan_setups,
     replan,
-    settings_from_config,
     solve,
     uncoverable,
 )
 from cleaning_cell.core.setups.setup_sampling import Candidates
 from cleaning_cell.core.setups.setup_space import default_space
+from cleaning_cell.settings.setups import settings_from_config
 
 COST = CostModel(setup_time=30.0, tool_width=0.032, tool_speed=0.02, reposition_time=10.0)
 QUICK = PlannerSettings(sampler='fine_uniform', fine_step=0.25, fine_step_angle=math.pi / 2,

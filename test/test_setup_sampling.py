@@ -16,7 +16,8 @@ from cleaning_cell.core.setups.setup_sampling import (
     non_dominated,
     random_sampling,
 )
-from cleaning_cell.core.setups.setup_space import Axis, default_space, setup_space_from_config
+from cleaning_cell.core.setups.setup_space import Axis, default_space
+from cleaning_cell.settings.setups import setup_space_from_config
 
 TAU = 2 * math.pi
 STEPS = np.array([0.05, 0.05, math.radians(10)])

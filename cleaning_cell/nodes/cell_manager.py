@@ -45,10 +45,10 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
-from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.inprocess import part_views
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
+from cleaning_cell.settings.paths import process_from_config
 
 REQUEST_SCHEMA = 'cleaning_cell/trajectory_request'
 #: s between re-sends of a trajectory request not yet acknowledged (a request published while

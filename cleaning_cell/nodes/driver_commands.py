@@ -38,10 +38,10 @@ from cleaning_cell.core.paths.oscillation import (
     PATTERNS,
     PLANES,
     PROCESS_LIMITS,
-    process_from_config,
     process_value_error,
 )
 from cleaning_cell.nodes.node_main import StartupError
+from cleaning_cell.settings.paths import process_from_config
 from cleaning_cell.sim.motion import MotionResult
 
 QUEUE_SIZE = 64

@@ -37,25 +37,28 @@ from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.configured import node_part_mesh
 from cleaning_cell.core.geometry.mesh import MeshError  # open3d loaded before the node exists
-from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.core.setups.candidate_executor import (
     CandidateExecutor,
     ExecutorSettings,
     make_executor,
 )
-from cleaning_cell.core.setups.cost_model import cost_model_from_config
 from cleaning_cell.core.setups.setup_planning import (
     Part,
     PlanCancelledError,
     SetupPlan,
     SetupPlanner,
     make_contact_check,
-    settings_from_config,
 )
-from cleaning_cell.core.setups.setup_space import setup_space_from_config
 from cleaning_cell.executor_config import executor_settings_from_config
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED
+from cleaning_cell.settings.paths import process_from_config
+from cleaning_cell.settings.setups import (
+    cost_model_from_config,
+    settings_from_config,
+    setup_planner,
+    setup_space_from_config,
+)
 
 SECTION = 'setup_planner.ros__parameters'
 NODE_ONLY = {'part', 'part_folder', 'mesh_file', 'plan_on_stain'}
@@ -285,7 +288,7 @@ class SetupPlannerNode(Node):
     def _get_planner(self) -> SetupPlanner:
         with self._lock:
             if self._planner is None:
-                planner = SetupPlanner.from_config(self._config(), self.cell, self.tool_speed)
+                planner = setup_planner(self._config(), self.cell, self.tool_speed)
                 planner.cancelled = self._closing.is_set
                 planner.executor = self._get_executor()
                 if planner.settings.confirm_collision:     # the cell's collision model

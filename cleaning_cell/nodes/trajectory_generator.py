@@ -46,10 +46,9 @@ from cleaning_cell.core.paths.oscillation import (
     CHOICES,
     LIMITS,
     ProcessParameters,
-    process_from_config,
     validate_process,
 )
-from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner, arm_velocity_limits
+from cleaning_cell.core.paths.pass_planner import PassPlan, PassPlanner
 from cleaning_cell.core.paths.pass_sets import SetupPatches, setups_from_assignment
 from cleaning_cell.inprocess import contact_check, make_free_motions, observation_views
 from cleaning_cell.nodes.driver_client import DriverArms, DriverLostError
@@ -57,6 +56,7 @@ from cleaning_cell.nodes.node_main import StartupError, run_node
 from cleaning_cell.nodes.trajectory_markers import pass_markers
 from cleaning_cell.nodes.trajectory_request import parse_request, result_document
 from cleaning_cell.qos import COMMAND, LATCHED
+from cleaning_cell.settings.paths import arm_velocity_limits, process_from_config
 
 CELL_REACH = 5.0    # m; a setup pose farther from world's origin is not in this cell
 

@@ -13,8 +13,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.files import atomic_write
+from cleaning_cell.settings.kinematics import load_robot
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
 from cleaning_cell.sim.camera import Camera, Frame
 from cleaning_cell.sim.motion import (
@@ -120,7 +121,7 @@ class SimCell:
         self.path_ik = None
         if self.sim.get_str('contact.ik', 'path', choices=('path', 'pose')) == 'path':
             from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
-            from cleaning_cell.core.paths.pass_planner import settings_from_config  # noqa: PLC0415
+            from cleaning_cell.settings.paths import settings_from_config  # noqa: PLC0415
 
             track = settings_from_config(self.traj, self.cell).track
             self.path_ik = PathIk(self.robots['cleaner'], track)

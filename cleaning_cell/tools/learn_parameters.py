@@ -29,15 +29,12 @@ import numpy as np
 
 from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.core.job.ports import CommandResult
-from cleaning_cell.core.params.campaign import (
-    Campaign,
-    CampaignError,
-    LearningConfig,
-    learning_from_config,
-)
+from cleaning_cell.core.params.campaign import Campaign, CampaignError, LearningConfig
 from cleaning_cell.core.params.experiment import ExperimentError, StrokeExperiment
 from cleaning_cell.core.params.space import ParameterSpaceError
-from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+from cleaning_cell.core.paths.oscillation import ProcessParameters
+from cleaning_cell.settings.params import learning_from_config
+from cleaning_cell.settings.paths import process_from_config
 
 
 def _joint_move_time(q0: np.ndarray, q1: np.ndarray, vmax: np.ndarray, scale: float = 0.4

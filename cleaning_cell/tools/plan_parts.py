@@ -193,9 +193,9 @@ def make_planner(planner_cfg: Config, cell: Config):
     """The setup planner of these settings (a fresh one per part: its candidates cache is
     per part)."""
     from cleaning_cell.configured import load_process  # noqa: PLC0415
-    from cleaning_cell.core.setups.setup_planning import SetupPlanner  # noqa: PLC0415
+    from cleaning_cell.settings.setups import setup_planner  # noqa: PLC0415
 
-    return SetupPlanner.from_config(planner_cfg, cell, load_process().speed)
+    return setup_planner(planner_cfg, cell, load_process().speed)
 
 
 def load_part(entry: Entry):

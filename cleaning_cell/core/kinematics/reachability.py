@@ -9,7 +9,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.transforms import apply, rotate
 from cleaning_cell.core.kinematics.ik import solve_tool_ik
 from cleaning_cell.core.kinematics.robots import RobotModel
@@ -315,13 +314,6 @@ class ExactReachability:
                 Q[i] = res.q
         self.last_q = Q
         return ok
-
-
-def joint_margin_from_config(cfg: Config) -> float:
-    """rad: cell.yaml ``reachability.joint_margin_deg`` (the one joint-limit margin of the cell:
-    reachability, path IK), 5 deg when absent."""
-    return float(np.radians(cfg.get_float('reachability.joint_margin_deg', 5.0, lo=0.0,
-                                          hi=30.0)))
 
 
 def reachable_patches(reach: Reachability, T_base_part: ArrayLike, vertices: ArrayLike,

@@ -13,9 +13,6 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError, package_root
-from cleaning_cell.core.geometry.transforms import make_transform
-
 PACKAGE_DIR = Path(__file__).resolve().parents[2]  # .../cleaning_cell
 
 #: Robot kinds known to the analytic reachability tests, keyed by the URDF ``<robot name>``.
@@ -39,11 +36,12 @@ def puma560_urdf_path() -> str:
     return str(PACKAGE_DIR / 'data' / 'puma560.urdf')
 
 
-def resolve_urdf(spec: str) -> str:
+def resolve_urdf(spec: str, root: str | os.PathLike | None = None) -> str:
     """Resolve a config ``urdf`` entry to an absolute path.
 
     ``pybullet_data:<rel>`` is relative to pybullet_data's folder, ``package:<rel>`` to the
-    ``cleaning_cell`` Python package; anything else is a path (relative to the package root).
+    ``cleaning_cell`` Python package; anything else is a path (relative to ``root``, default
+    the folder holding the package: the config layer passes the package root).
 
     Raises:
         ValueError: the file does not exist (names the spec and the resolved path).
@@ -55,7 +53,8 @@ def resolve_urdf(spec: str) -> str:
     elif spec.startswith('package:'):
         path = str(PACKAGE_DIR / spec.split(':', 1)[1])
     else:
-        path = spec if os.path.isabs(spec) else str(package_root() / spec)
+        base = Path(root) if root is not None else PACKAGE_DIR.parent
+        path = spec if os.path.isabs(spec) else str(base / spec)
     if not os.path.isfile(path):
         raise ValueError(f'URDF {spec!r} not found (resolved to {path})')
     return path
@@ -168,12 +167,6 @@ class RobotModel:
         return np.array([self.data.oMi[i].rotation[:, 2] for i in range(1, self.nq + 1)])
 
 
-def _tool_offset(cfg: Config) -> float:
-    """TCP offset along the flange z axis from the ``tool`` section: flange_offset + length."""
-    return (cfg.get_float('tool.flange_offset', lo=0.0, hi=1.0)
-            + cfg.get_float('tool.length', lo=0.0, hi=2.0))
-
-
 def build_robot(urdf_path: str, name: str, tcp_offset: float = 0.0,
                 T_world_base: ArrayLike | None = None, home: ArrayLike | None = None,
                 flange_link: str | None = None) -> RobotModel:
@@ -194,55 +187,3 @@ def build_robot(urdf_path: str, name: str, tcp_offset: float = 0.0,
                       home=None if home is None else np.asarray(home, float))
 
 
-def load_robot(spec: str | Config, cfg: Config, with_tool: bool | None = None) -> RobotModel:
-    """Load a robot by arm name from ``cell.yaml`` or by model name.
-
-    Args:
-        spec: ``'cleaner'`` / ``'holder'`` (or any ``robots.<arm>`` of the config): URDF, base
-            pose, flange link and home from ``robots.<arm>``; ``'iiwa'`` / ``'puma560'``: the bare
-            model with its base frame as world; or a Config section shaped like ``robots.<arm>``.
-        cfg: the cell config (cell.yaml): ``tool`` gives the TCP offset.
-        with_tool: mount the cleaning tool (TCP = flange + tool.flange_offset + tool.length along
-            flange z). Default: True except for the arm named ``'holder'`` (TCP = flange).
-
-    Raises:
-        ConfigError: a config field is missing or invalid (names file and field).
-        ValueError: unknown robot name or URDF not found.
-    """
-    if isinstance(spec, Config):
-        section, name = spec, spec.source
-    elif spec in ('iiwa', 'puma560'):
-        section, name = None, spec
-    elif cfg.has(f'robots.{spec}'):
-        section, name = cfg.section(f'robots.{spec}'), spec
-    else:
-        arms = list(cfg.get('robots', {}) or {})
-        raise ValueError(f"unknown robot {spec!r}: expected 'iiwa', 'puma560' or an arm of "
-                         f'{cfg.source} robots {arms}')
-    if with_tool is None:
-        with_tool = name != 'holder'
-    offset = _tool_offset(cfg) if with_tool else 0.0
-    if section is None:
-        path = iiwa_urdf_path() if spec == 'iiwa' else puma560_urdf_path()
-        return build_robot(path, name, offset)
-    urdf_spec = section.get_str('urdf')
-    try:
-        path = resolve_urdf(urdf_spec)
-    except ValueError as exc:
-        raise ConfigError(f'{section.source}: field \'urdf\': {exc}') from None
-    T = make_transform(section.get_vector('base_xyz', 3), section.get_vector('base_rpy', 3))
-    flange = section.get_str('flange_link') if section.has('flange_link') else None
-    robot = build_robot(path, name, offset, T_world_base=T, flange_link=flange)
-    if section.has('home'):
-        home = section.get_vector('home', robot.nq)
-        if not robot.within_limits(home):
-            raise ConfigError(f'{section.source}: field \'home\': {home} outside the joint '
-                              f'limits {robot.lower.round(3).tolist()}..'
-                              f'{robot.upper.round(3).tolist()}')
-        robot.home = np.asarray(home, float)
-    if section.has('velocity_limits_deg_s'):  # the robot's data sheet, not the URDF's
-        vel = np.deg2rad(section.get_vector('velocity_limits_deg_s', robot.nq))
-        if (vel <= 0).any():
-            raise ConfigError(f"{section.source}: field 'velocity_limits_deg_s': must be > 0")
-        robot.model.velocityLimit = vel
-    return robot

@@ -11,12 +11,10 @@ modulates the force instead and is not drawn.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-from cleaning_cell.config import Config, ConfigError
 
 PATTERNS = ('none', 'sine', 'lissajous')
 PLANES = ('xy', 'xz', 'yz')
@@ -46,7 +44,7 @@ CHOICES: dict[str, tuple[str, ...]] = {'oscillation': PATTERNS, 'plane': PLANES}
 @dataclass(frozen=True)
 class ProcessParameters:
     """What travels with every contact path to the driver (§VIII), SI units. Every field is
-    required: the values come from config/process.yaml (:func:`process_from_config`) or a
+    required: the values come from config/process.yaml (``settings.paths.process_from_config``) or a
     learned process file, the one source of the defaults."""
 
     speed: float
@@ -120,26 +118,6 @@ def validate_process(values: dict, source: str) -> None:
         reason = process_value_error(name, value)
         if reason:
             raise ValueError(f'{source}: process parameter {reason}')
-
-
-def process_from_config(cfg: Config, section: str = 'process') -> ProcessParameters:
-    """ProcessParameters from a config section (default ``process`` of config/process.yaml);
-    every field must be given.
-
-    Raises:
-        ConfigError: unknown or missing field or a value out of range (names file, field,
-            value).
-    """
-    sec = cfg.section(section)
-    try:
-        validate_process(sec.data, f'{cfg.source}: section {section!r}')
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    missing = [f.name for f in fields(ProcessParameters) if f.name not in sec.data]
-    if missing:
-        raise ConfigError(f'{cfg.source}: section {section!r}: process parameter(s) {missing} '
-                          'missing')
-    return ProcessParameters(**sec.data)
 
 
 def driver_parameters(params: ProcessParameters, prefix: str = 'process.') -> dict[str, object]:

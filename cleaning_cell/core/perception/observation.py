@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import apply, make_transform
-from cleaning_cell.core.kinematics.robots import RobotModel, load_robot
+from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.core.perception.camera_model import CameraModel, camera_from_config
 from cleaning_cell.core.perception.cleaning_performance import (
     CleaningPerformance,
@@ -36,6 +36,7 @@ from cleaning_cell.core.perception.triangle_passes import (
     stain_from_frame,
 )
 from cleaning_cell.files import atomic_write
+from cleaning_cell.settings.kinematics import load_robot
 
 STATE_SCHEMA = 'cleaning_cell/observer_state'
 STATE_VERSION = 1

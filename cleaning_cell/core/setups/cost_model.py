@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.setups.setup_sampling import non_dominated
 
 
@@ -103,27 +102,6 @@ def _areas_passes(areas: ArrayLike, passes: ArrayLike) -> tuple[NDArray, NDArray
     n = n.astype(np.int64)
     keep = n > 0
     return a[keep], n[keep]
-
-
-def cost_model_from_config(planner: Config, cell: Config | None, tool_speed: float
-                           ) -> CostModel:
-    """CostModel from the ``cost`` section of the planner config and ``tool.tip_diameter`` of
-    the cell config (``cost.tip_diameter`` in the planner config overrides it); ``tool_speed``
-    (m/s) is the contact speed the paths are driven at: the process parameters' ``speed``
-    (process.yaml, or the learned process), the one source of that fact."""
-    t_s = planner.get_float('cost.setup_time', lo=0.0, hi=1e5)
-    v = float(tool_speed)
-    overlap = planner.get_float('cost.overlap', lo=0.0, hi=0.95)
-    t_r = planner.get_float('cost.reposition_time', lo=0.0, hi=1e4)
-    if planner.has('cost.tip_diameter'):
-        d = planner.get_float('cost.tip_diameter', lo=1e-3, hi=0.5)
-    elif cell is not None:
-        d = cell.get_float('tool.tip_diameter', lo=1e-3, hi=0.5)
-    else:
-        raise ConfigError(f'{planner.source}: field \'cost.tip_diameter\': missing and no cell '
-                          f'config given for tool.tip_diameter')
-    return CostModel(setup_time=t_s, tool_width=d * (1.0 - overlap), tool_speed=v,
-                     reposition_time=t_r)
 
 
 # --------------------------------------------------------------------------- ordered plans

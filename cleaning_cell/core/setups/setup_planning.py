@@ -14,14 +14,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.geometry.transforms import apply, invert, make_transform, rotate
+from cleaning_cell.core.geometry.transforms import apply, invert, rotate
 from cleaning_cell.core.setups.candidate_executor import CandidateExecutor
 from cleaning_cell.core.setups.cost_model import (
     CostModel,
     CoverProblem,
     build_cover_problem,
-    cost_model_from_config,
     sequence_time,
 )
 from cleaning_cell.core.setups.parallel_sampling import ParallelReach
@@ -45,7 +43,7 @@ from cleaning_cell.core.setups.setup_search import (
     branch_and_bound,
     relative_gap,
 )
-from cleaning_cell.core.setups.setup_space import SetupSpace, setup_space_from_config
+from cleaning_cell.core.setups.setup_space import SetupSpace
 
 SOLVERS = ('auto', 'milp', 'branch_and_bound')
 CONFIRM = ('none', 'exact')
@@ -115,54 +113,6 @@ class PlannerSettings:
         lin, ang = ((self.fine_step, self.fine_step_angle) if kind == 'fine'
                     else (self.descent_step, self.descent_step_angle))
         return np.array([ang if a.is_rotation else lin for a in space.axes])
-
-
-def settings_from_config(cfg: Config) -> PlannerSettings:
-    """PlannerSettings from the ``sampling`` and ``search`` sections of planner.yaml.
-
-    Raises:
-        ConfigError: a field is missing, of the wrong type or out of range (names it).
-    """
-    base = PlannerSettings()
-    counts = cfg.get('sampling.coarse_counts', list(base.coarse_counts))
-    if (not isinstance(counts, list) or not counts
-            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
-                       for v in counts)):
-        raise ConfigError(f'{cfg.source}: field \'sampling.coarse_counts\': must be a list of '
-                          f'integers >= 1 (one per axis), got {counts!r}')
-    order = cfg.get('sampling.refine_order', [])
-    if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
-        raise ConfigError(f'{cfg.source}: field \'sampling.refine_order\': must be a list of '
-                          f'axis names, got {order!r}')
-    deg = math.radians
-    return PlannerSettings(
-        sampler=cfg.get_str('sampling.method', base.sampler, choices=SAMPLERS),
-        fine_step=cfg.get_float('sampling.fine_step', base.fine_step, lo=1e-4, hi=10.0),
-        fine_step_angle=deg(cfg.get_float('sampling.fine_step_deg', 10.0, lo=0.01, hi=360.0)),
-        coarse_counts=tuple(counts),
-        refine_order=tuple(order),
-        descent=cfg.get_str('sampling.descent', base.descent, choices=tuple(DESCENT_VARIANTS)),
-        descent_step=cfg.get_float('sampling.descent_step', base.descent_step, lo=1e-4, hi=10.0),
-        descent_step_angle=deg(cfg.get_float('sampling.descent_step_deg', 10.0, lo=0.01,
-                                             hi=360.0)),
-        descent_max_iter=cfg.get_int('sampling.descent_max_iter', base.descent_max_iter, lo=1,
-                                     hi=10000),
-        max_rfc=cfg.get_int('sampling.max_rfc', base.max_rfc, lo=1, hi=10_000_000),
-        keep=cfg.get_str('sampling.keep', base.keep, choices=KEEP_MODES),
-        random_seed=cfg.get_int('sampling.random_seed', base.random_seed, lo=0),
-        random_max_samples=cfg.get_int('sampling.random_max_samples', base.random_max_samples,
-                                       lo=1, hi=1_000_000),
-        solver=cfg.get_str('search.solver', base.solver, choices=SOLVERS),
-        time_limit=cfg.get_float('search.time_limit', base.time_limit, lo=0.01, hi=3600.0),
-        guiding=cfg.get_bool('search.guiding', base.guiding),
-        pruning=cfg.get_bool('search.pruning', base.pruning),
-        forced_move=cfg.get_bool('search.forced_move', base.forced_move),
-        bound=cfg.get_str('search.bound', base.bound, choices=BOUNDS),
-        branching=cfg.get_str('search.branching', base.branching, choices=BRANCHINGS),
-        confirm=cfg.get_str('search.confirm', base.confirm, choices=CONFIRM),
-        confirm_rounds=cfg.get_int('search.confirm_rounds', base.confirm_rounds, lo=1, hi=20),
-        confirm_collision=cfg.get_bool('search.confirm_collision', base.confirm_collision),
-    )
 
 
 # --------------------------------------------------------------------------- candidates
@@ -596,31 +546,6 @@ class SetupPlanner:
         #: where candidate setups are evaluated (candidate_executor.make_executor; None or
         #: serial: here, one after another); the caller owns and closes it
         self.executor: CandidateExecutor | None = None
-
-    @classmethod
-    def from_config(cls, planner: Config, cell: Config, tool_speed: float,
-                    settings: PlannerSettings | None = None) -> SetupPlanner:
-        """Build from planner.yaml (its ``setup_planner.ros__parameters`` section or a plain
-        mapping with space/sampling/search/cost), cell.yaml (robots, tool, grasp) and the
-        process parameters' contact speed ``tool_speed`` (m/s, the cost model's v)."""
-        from cleaning_cell.core.kinematics.registry import reachability_from_config  # noqa: PLC0415
-        from cleaning_cell.core.kinematics.robots import load_robot  # noqa: PLC0415
-
-        space = setup_space_from_config(planner)
-        settings = settings or settings_from_config(planner)
-        cost = cost_model_from_config(planner, cell, tool_speed)
-        cleaner = load_robot('cleaner', cell)
-        fast = reachability_from_config(cleaner, cell, method='fast')
-        exact = (reachability_from_config(cleaner, cell, method='exact', witness=fast)
-                 if settings.confirm == 'exact' else None)
-        holder_ok = None
-        if planner.get_bool('holder.check', True):
-            holder = load_robot('holder', cell)
-            grasp = make_transform(cell.get_vector('grasp.xyz', 3),
-                                   cell.get_vector('grasp.rpy', 3))
-            holder_ok = make_holder_check(holder, grasp,
-                                          planner.get_int('holder.ik_seeds', 4, lo=0, hi=100))
-        return cls(space, cost, settings, fast, cleaner.T_world_base, exact, holder_ok)
 
     def _holder(self, T_world_part: NDArray[np.float64]) -> bool:
         key = tuple(np.round(T_world_part, 9).reshape(-1).tolist())

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.transforms import make_transform
 
 TRANSLATION_AXES = ('x', 'y', 'z')
@@ -175,44 +174,6 @@ class SetupSpace:
         """(N, 4, 4) T_world_part of (N, D) samples."""
         S = self._check(samples).reshape(-1, self.dim)
         return np.array([self.pose(s) for s in S]).reshape(-1, 4, 4)
-
-
-def setup_space_from_config(cfg: Config, prefix: str = 'space') -> SetupSpace:
-    """SetupSpace from a config section (flat lists, so the same keys work as ROS parameters)::
-
-        space:
-          axes: [x, y, alpha]
-          lo: [0.0, 0.0, 0.0]
-          hi: [1.0, 1.0, 6.283185307179586]
-          periodic: [false, false, true]
-          region_xyz: [-0.5, -0.5, 0.0]     # T_world_region (rpy optional: region_rpy)
-          rest_xyz: [0.0, 0.0, 0.3]         # T_rest (rpy optional: rest_rpy)
-    """
-    names = cfg.get(f'{prefix}.axes')
-    if (not isinstance(names, list) or not names
-            or not all(isinstance(n, str) for n in names)):
-        raise ConfigError(f'{cfg.source}: field {prefix + ".axes"!r}: must be a non-empty list '
-                          f'of axis names {list(KNOWN_AXES)}, got {names!r}')
-    d = len(names)
-    lo = cfg.get_vector(f'{prefix}.lo', d)
-    hi = cfg.get_vector(f'{prefix}.hi', d)
-    per = cfg.get(f'{prefix}.periodic')
-    if not isinstance(per, list) or len(per) != d or not all(isinstance(p, bool) for p in per):
-        raise ConfigError(f'{cfg.source}: field {prefix + ".periodic"!r}: must be a list of {d} '
-                          f'booleans, got {per!r}')
-    axes = []
-    for i, name in enumerate(names):
-        try:
-            axes.append(Axis(name, lo[i], hi[i], per[i]))
-        except ValueError as exc:
-            raise ConfigError(f'{cfg.source}: field {prefix!r}: {exc}') from None
-    if len(set(names)) != d:
-        raise ConfigError(f'{cfg.source}: field {prefix + ".axes"!r}: axes repeat: {names}')
-    region = make_transform(cfg.get_vector(f'{prefix}.region_xyz', 3, [0.0, 0.0, 0.0]),
-                            cfg.get_vector(f'{prefix}.region_rpy', 3, [0.0, 0.0, 0.0]))
-    rest = make_transform(cfg.get_vector(f'{prefix}.rest_xyz', 3, [0.0, 0.0, 0.0]),
-                          cfg.get_vector(f'{prefix}.rest_rpy', 3, [0.0, 0.0, 0.0]))
-    return SetupSpace(axes, region, rest)
 
 
 def default_space(T_world_region: ArrayLike | None = None,
