@@ -36,17 +36,20 @@ from cleaning_cell.core.geometry.transforms import apply, invert, make_transform
 from cleaning_cell.core.perception.cleaning_performance import cleaning_performance  # noqa: E402
 from cleaning_cell.core.perception.localisation import (  # noqa: E402
     LocalisationError,
-    LocalisationParams,
     arm_capsules,
     localise,
     part_model,
     pose_error,
 )
-from cleaning_cell.core.perception.stain_segmentation import SegmentationParams, segment_stain  # noqa: E402
+from cleaning_cell.core.perception.stain_segmentation import segment_stain  # noqa: E402
 from cleaning_cell.core.perception.triangle_passes import (  # noqa: E402
-    VisibilityParams,
     stain_from_frame,
     view_part,
+)
+from cleaning_cell.settings.perception import (  # noqa: E402
+    localisation_from_config,
+    segmentation_from_config,
+    visibility_from_config,
 )
 
 RGB_NOISE = 3.0   # colour noise of the rendered frames, 0..255 units (the sim renders none)
@@ -82,9 +85,9 @@ def run(n_poses: int) -> str:
         load_config('sim.yaml')
     camera = camera_from_config(cell)
     sigma = cell.get_float('camera.depth_noise_sigma_at_1m')
-    loc_params = LocalisationParams.from_config(cfg)
-    seg_params = SegmentationParams.from_config(cfg)
-    vis_params = VisibilityParams.from_config(cfg, sigma)
+    loc_params = localisation_from_config(cfg)
+    seg_params = segmentation_from_config(cfg)
+    vis_params = visibility_from_config(cfg, sigma)
     mesh = make_surface('demo_bowl')
     t0 = time.perf_counter()
     model = part_model(mesh, loc_params)

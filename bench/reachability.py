@@ -46,11 +46,11 @@ from cleaning_cell.config import load_config  # noqa: E402
 from cleaning_cell.configured import load_robot  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import apply, make_transform, rotate  # noqa: E402
-from cleaning_cell.core.kinematics.reachability import cone_basis, reachable_patches
+from cleaning_cell.core.kinematics.reachability import cone_basis, reachable_patches  # noqa: E402
 from cleaning_cell.core.kinematics.robots import RobotModel  # noqa: E402
-from cleaning_cell.settings.kinematics import (
+from cleaning_cell.settings.kinematics import (  # noqa: E402
     joint_margin_from_config,
-    reachability_from_config,  # noqa: E402
+    reachability_from_config,
 )
 
 SEED = 20240601

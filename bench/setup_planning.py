@@ -31,7 +31,7 @@ from cleaning_cell.configured import load_robot, stain_for  # noqa: E402
 from cleaning_cell.core.geometry.surfaces import make_surface  # noqa: E402
 from cleaning_cell.core.geometry.transforms import make_transform  # noqa: E402
 from cleaning_cell.core.kinematics.registry import make_reachability  # noqa: E402
-from cleaning_cell.core.setups.cost_model import CostModel, build_cover_problem
+from cleaning_cell.core.setups.cost_model import CostModel, build_cover_problem  # noqa: E402
 from cleaning_cell.core.setups.setup_milp import solve_milp  # noqa: E402
 from cleaning_cell.core.setups.setup_planning import make_patch_reach, make_reach_fn  # noqa: E402
 from cleaning_cell.core.setups.setup_sampling import (  # noqa: E402
@@ -44,7 +44,7 @@ from cleaning_cell.core.setups.setup_sampling import (  # noqa: E402
 from cleaning_cell.core.setups.setup_search import branch_and_bound  # noqa: E402
 from cleaning_cell.core.setups.setup_space import SetupSpace, default_space  # noqa: E402
 from cleaning_cell.settings.paths import process_from_config  # noqa: E402
-from cleaning_cell.settings.setups import cost_model_from_config
+from cleaning_cell.settings.setups import cost_model_from_config  # noqa: E402
 
 CACHE = ROOT / 'cache' / 'setup_planning'
 SURFACES = ('sine', 'schwefel', 'concave_bowl', 'hyperboloid')

@@ -19,15 +19,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cleaning_cell.config import Config, load_config
-from cleaning_cell.core.geometry import parts as _parts
-from cleaning_cell.core.geometry import stain as _stain
 from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.parts import PreparedPart
 from cleaning_cell.core.kinematics import robots as _robots
 from cleaning_cell.core.paths import pass_planner as _pp
 from cleaning_cell.core.paths.oscillation import ProcessParameters
-from cleaning_cell.core.perception import camera_model as _camera
+from cleaning_cell.core.perception.camera_model import CameraModel
+from cleaning_cell.settings import geometry as _geo
 from cleaning_cell.settings import kinematics as _kin
 from cleaning_cell.settings import paths as _paths
+from cleaning_cell.settings import perception as _perc
 from cleaning_cell.settings.paths import process_from_config
 
 PathLike = str | os.PathLike
@@ -45,16 +46,17 @@ def load_robot(spec: str | Config = 'cleaner', cfg: Config | None = None,
                               with_tool)
 
 
-def camera_from_config(cfg: Config | None = None) -> _camera.CameraModel:
+def camera_from_config(cfg: Config | None = None) -> CameraModel:
     """The cell camera of cell.yaml (default)."""
-    return _camera.camera_from_config(cfg if cfg is not None else load_config('cell.yaml'))
+    return _perc.camera_from_config(cfg if cfg is not None else load_config('cell.yaml'))
 
 
 def settings_from_config(traj: Config | None = None, cell: Config | None = None
                          ) -> _pp.TrajectorySettings:
     """TrajectorySettings of trajectory.yaml and cell.yaml (defaults)."""
-    return _paths.settings_from_config(traj if traj is not None else load_config('trajectory.yaml'),
-                                    cell if cell is not None else load_config('cell.yaml'))
+    return _paths.settings_from_config(
+        traj if traj is not None else load_config('trajectory.yaml'),
+        cell if cell is not None else load_config('cell.yaml'))
 
 
 def grasp_from_config(cell: Config | None = None) -> NDArray[np.float64]:
@@ -114,40 +116,40 @@ def sim_cell_from_passes(vertices, faces, passes, cell: Config | None = None,
 
 def part_names(config: PathLike = 'parts.yaml') -> list[str]:
     """Names of the parts of parts.yaml (or ``config``)."""
-    return _parts.part_names(load_config(config))
+    return _geo.part_names(load_config(config))
 
 
 def demo_part_name(config: PathLike = 'parts.yaml') -> str:
     """The demo part of parts.yaml (or ``config``)."""
-    return _parts.demo_part_name(load_config(config))
+    return _geo.demo_part_name(load_config(config))
 
 
 def tip_area() -> float:
     """m^2, the tool tip area of cell.yaml."""
-    return _parts.tip_area(load_config('cell.yaml'))
+    return _geo.tip_area(load_config('cell.yaml'))
 
 
-def build_part(part: str, config: PathLike = 'parts.yaml', **overrides) -> _parts.PreparedPart:
-    """:func:`core.geometry.parts.build_part` of parts.yaml (or ``config``) with cell.yaml's
+def build_part(part: str, config: PathLike = 'parts.yaml', **overrides) -> PreparedPart:
+    """:func:`settings.geometry.build_part` of parts.yaml (or ``config``) with cell.yaml's
     tip area."""
-    return _parts.build_part(part, load_config(config), tip_area=tip_area(), **overrides)
+    return _geo.build_part(part, load_config(config), tip_area=tip_area(), **overrides)
 
 
 def prepare_part(part: str | None = None, out: PathLike = 'out/parts', *,
-                 config: PathLike = 'parts.yaml', **kwargs) -> _parts.PreparedPart:
-    """:func:`core.geometry.parts.prepare_part` with parts.yaml (or ``config``) and cell.yaml's
+                 config: PathLike = 'parts.yaml', **kwargs) -> PreparedPart:
+    """:func:`settings.geometry.prepare_part` with parts.yaml (or ``config``) and cell.yaml's
     tip area."""
     parts = load_config(config) if part is not None else None
-    return _parts.prepare_part(part, out, parts=parts, tip_area=tip_area(), **kwargs)
+    return _geo.prepare_part(part, out, parts=parts, tip_area=tip_area(), **kwargs)
 
 
 def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '') -> PartMesh:
-    """:func:`core.geometry.parts.node_part_mesh` with parts.yaml and cell.yaml's tip area for
+    """:func:`settings.geometry.node_part_mesh` with parts.yaml and cell.yaml's tip area for
     a part name."""
-    return _parts.node_part_mesh(part_folder, mesh_file, part, parts=load_config('parts.yaml'),
+    return _geo.node_part_mesh(part_folder, mesh_file, part, parts=load_config('parts.yaml'),
                                  tip_area=tip_area())
 
 
 def stain_for(part_name: str, mesh: PartMesh, config: PathLike = 'parts.yaml') -> np.ndarray:
     """The stain of parts.yaml's (or ``config``'s) ``parts.<part_name>.stain`` on ``mesh``."""
-    return _stain.stain_for(part_name, mesh, load_config(config))
+    return _geo.stain_for(part_name, mesh, load_config(config))

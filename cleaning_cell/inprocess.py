@@ -111,24 +111,24 @@ class InProcessCell:
     def __init__(self, mesh, sim, cell: Config | None = None):
         from cleaning_cell.configured import (  # noqa: PLC0415
             grasp_from_config,
-            load_robot,  # noqa: PLC0415
+            load_robot,
             settings_from_config,
         )
         from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: PLC0415
-        from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
         from cleaning_cell.core.setups.candidate_executor import make_executor  # noqa: PLC0415
         from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
         from cleaning_cell.settings.paths import (  # noqa: PLC0415
             arm_velocity_limits,
             process_from_config,
         )
+        from cleaning_cell.settings.perception import stain_observer  # noqa: PLC0415
         from cleaning_cell.settings.setups import setup_planner  # noqa: PLC0415
 
         self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
         self.mesh, self.sim = mesh, sim
         self.cleaner = load_robot('cleaner', self.cell_cfg)
         self.holder = load_robot('holder', self.cell_cfg)
-        self.observer = StainObserver.from_config(mesh, load_config('perception.yaml'),
+        self.observer = stain_observer(mesh, load_config('perception.yaml'),
                                                   self.cell_cfg)
         self.process = process_from_config(load_config('process.yaml'))
         planner_cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')

@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from cleaning_cell import conversions as cv  # noqa: E402
 from cleaning_cell.configured import build_part, pass_planner  # noqa: E402
 from cleaning_cell.qos import COMMAND, LATCHED  # noqa: E402
+from cleaning_cell.settings.perception import stain_observer  # noqa: E402
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 PART = 'demo_bowl_single'
@@ -459,9 +460,8 @@ def test_perception_refuses_another_parts_state_file(tmp_path):
     from meshes import flat_grid  # noqa: PLC0415
 
     from cleaning_cell.config import load_config  # noqa: PLC0415
-    from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
     path = tmp_path / 'perception_state.npz'
-    StainObserver.from_config(flat_grid(), load_config('perception.yaml'),
+    stain_observer(flat_grid(), load_config('perception.yaml'),
                               load_config('cell.yaml')).save_state(str(path), 'grid')
     node = NodeProcess('cleaning_cell.nodes.perception',
                        ['--ros-args', '-p', f'part:={PART}', '-p', f'state_file:={path}'])

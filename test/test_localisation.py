@@ -18,6 +18,7 @@ from cleaning_cell.core.perception.localisation import (
     pose_error,
     preprocess_cloud,
 )
+from cleaning_cell.settings.perception import localisation_from_config
 
 PARAMS = LocalisationParams()
 
@@ -142,9 +143,9 @@ def test_exactly_symmetric_part_spin_comes_from_the_prior(camera):
 def test_params_from_config_name_the_bad_field():
     cfg = Config({'localisation': {'voxel_size': -1.0}}, 'perception.yaml')
     with pytest.raises(ConfigError, match="perception.yaml: field 'localisation.voxel_size'"):
-        LocalisationParams.from_config(cfg)
+        localisation_from_config(cfg)
     cfg = Config({'localisation': {'icp_iterations': 7, 'work_volume_min': [0, 0, 0.1]}}, 'x')
-    p = LocalisationParams.from_config(cfg)
+    p = localisation_from_config(cfg)
     assert p.icp_iterations == 7 and p.work_volume_min == (0.0, 0.0, 0.1)
     assert p.voxel_size == PARAMS.voxel_size
 

@@ -6,12 +6,13 @@ import pytest
 from meshes import flat_grid
 
 from cleaning_cell.config import load_config
-from cleaning_cell.core.perception.observation import ObserverStateError, StainObserver
+from cleaning_cell.core.perception.observation import ObserverStateError
 from cleaning_cell.core.perception.stain_segmentation import Segmentation
+from cleaning_cell.settings.perception import stain_observer
 
 
 def observer(mesh):
-    return StainObserver.from_config(mesh, load_config('perception.yaml'),
+    return stain_observer(mesh, load_config('perception.yaml'),
                                      load_config('cell.yaml'))
 
 

@@ -11,7 +11,6 @@ from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.configured import load_robot, pass_planner, settings_from_config, stain_for
 from cleaning_cell.core.geometry.surfaces import make_surface
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.paths import pass_planner as pp
 from cleaning_cell.core.paths.pass_sets import pass_patch_sets
 from cleaning_cell.core.paths.pass_stages import DEFAULT_PIPELINE, STAGES, make_pipeline
 
@@ -79,6 +78,6 @@ def test_bad_pipelines_are_refused_naming_the_field():
         data = dict(traj.data, pipeline=bad)
         with pytest.raises(ConfigError, match=r"mine.yaml: field 'pipeline': must be a list of "
                                               r"pass stages .*got"):
-            pp.settings_from_config(Config(data, 'mine.yaml'), load_config('cell.yaml'))
+            settings_from_config(Config(data, 'mine.yaml'), load_config('cell.yaml'))
     with pytest.raises(ValueError, match=r"unknown pass stage\(s\) \['polish'\]"):
         make_pipeline(['polish'])

@@ -29,9 +29,10 @@ from cleaning_cell.config import load_config
 from cleaning_cell.configured import camera_from_config
 from cleaning_cell.core.geometry.mesh import save_mesh
 from cleaning_cell.core.geometry.transforms import invert, make_transform
-from cleaning_cell.core.perception.localisation import LocalisationParams, localise, part_model
-from cleaning_cell.core.perception.triangle_passes import VisibilityParams, stain_from_frame
+from cleaning_cell.core.perception.localisation import localise, part_model
+from cleaning_cell.core.perception.triangle_passes import stain_from_frame
 from cleaning_cell.qos import CAMERA, LATCHED, SENSOR
+from cleaning_cell.settings.perception import localisation_from_config, visibility_from_config
 
 
 class FakeCamera(Node):
@@ -135,7 +136,7 @@ def test_observe_publishes_the_core_stain_map_and_refuses_bad_input(graph):
 
     # the same frame through the core pipeline: the same pose, then the same stain map
     cfg = load_config('perception.yaml')
-    params = LocalisationParams.from_config(cfg)
+    params = localisation_from_config(cfg)
     model = part_model(mesh, params)
     loc = localise(scene.cloud.astype(np.float64), camera, model, params, prior)
     published = conv.matrix_from_pose(cam.received['part/pose'].pose)
@@ -143,7 +144,7 @@ def test_observe_publishes_the_core_stain_map_and_refuses_bad_input(graph):
     T_camera_part = invert(camera.T_world_camera) @ published
     core = stain_from_frame(model.projector, T_camera_part, camera, scene.rgb,
                             scene.cloud[..., 2].astype(np.float64), None,
-                            vis_params=VisibilityParams.from_config(cfg, 0.0015))
+                            vis_params=visibility_from_config(cfg, 0.0015))
     f = conv.fields_from_pointcloud2(cam.received['stain/patches'])
     assert cam.received['stain/patches'].header.frame_id == 'part'
     expected = np.flatnonzero(core.estimate.passes > 0)

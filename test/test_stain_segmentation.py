@@ -14,6 +14,7 @@ from cleaning_cell.core.perception.stain_segmentation import (
     remove_shading,
     segment_stain,
 )
+from cleaning_cell.settings.perception import segmentation_from_config
 
 LEVELS = np.array([[226, 220, 204], [136, 114, 94], [81, 60, 43], [49, 31, 20]], float)
 
@@ -114,10 +115,10 @@ def test_overlay_tints_only_part_pixels():
 
 
 def test_params_from_config():
-    p = SegmentationParams.from_config(Config({'segmentation': {'n_clusters': 3}}, 'p.yaml'))
+    p = segmentation_from_config(Config({'segmentation': {'n_clusters': 3}}, 'p.yaml'))
     assert p.n_clusters == 3 and p.seed == SegmentationParams().seed
     with pytest.raises(ConfigError, match="p.yaml: field 'segmentation.n_clusters'"):
-        SegmentationParams.from_config(Config({'segmentation': {'n_clusters': 1}}, 'p.yaml'))
+        segmentation_from_config(Config({'segmentation': {'n_clusters': 1}}, 'p.yaml'))
 
 
 def test_palette_keeps_the_first_views_levels():

@@ -28,10 +28,11 @@ from cleaning_cell.config import ConfigError, load_config
 from cleaning_cell.configured import node_part_mesh
 from cleaning_cell.core.geometry.mesh import MeshError, PartMesh
 from cleaning_cell.core.perception.localisation import LocalisationError
-from cleaning_cell.core.perception.observation import ObserverStateError, StainObserver
+from cleaning_cell.core.perception.observation import ObserverStateError
 from cleaning_cell.core.perception.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import LATCHED, SENSOR
+from cleaning_cell.settings.perception import stain_observer
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
 SATURATED_LEVEL = 250        # a pixel whose every channel is at least this is white (8 bit)
@@ -99,7 +100,7 @@ class PerceptionNode(Node):
                         for a in ('holder', 'cleaner')}
         self.mesh = self._load_mesh()
         # the core pipeline (localise, segment, fuse, C_p) and its per-triangle state
-        self.observer = StainObserver.from_config(self.mesh, self.cfg, self.cell)
+        self.observer = stain_observer(self.mesh, self.cfg, self.cell)
         self.camera = self.observer.camera
         self._state_file = self.get_parameter('state_file').value
         if self._state_file and os.path.exists(self._state_file):

@@ -35,6 +35,7 @@ from cleaning_cell.core.params.space import ParameterSpaceError
 from cleaning_cell.core.paths.oscillation import ProcessParameters
 from cleaning_cell.settings.params import learning_from_config
 from cleaning_cell.settings.paths import process_from_config
+from cleaning_cell.settings.perception import stain_observer
 
 
 def _joint_move_time(q0: np.ndarray, q1: np.ndarray, vmax: np.ndarray, scale: float = 0.4
@@ -53,14 +54,13 @@ class InProcessCoupon:
             load_robot,
             sim_cell_from_passes,
         )
-        from cleaning_cell.core.perception.observation import StainObserver  # noqa: PLC0415
 
         pp = build_part(part)
         self.mesh = pp.mesh
         self.sim = sim_cell_from_passes(pp.mesh.vertices, pp.mesh.faces, pp.stain)
         self._paint = self.sim.thickness()
         cell = load_config('cell.yaml')
-        self.observer = StainObserver.from_config(pp.mesh, load_config('perception.yaml'), cell)
+        self.observer = stain_observer(pp.mesh, load_config('perception.yaml'), cell)
         self.holder = load_robot('holder', cell)
         self.home = np.asarray(cell.get_vector('robots.cleaner.home', 7), float)
         self.vmax = np.radians(cell.get_vector('robots.cleaner.velocity_limits_deg_s', 7))

@@ -2,7 +2,7 @@
 
 A prepared part folder holds ``mesh.ply`` (triangle index = patch id), ``stain.npy`` ((F,) int8
 passes, the ground truth) and ``part.json``; every node loads the same files with
-:func:`load_prepared` (or only the mesh, :func:`node_part_mesh`). The command line over this
+:func:`load_prepared` (or only the mesh, :func:`load_prepared_mesh`). The command line over this
 module is ``cleaning_cell/tools/prepare_part.py``.
 """
 from __future__ import annotations
@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import (
     MeshError,
     PartMesh,
@@ -29,7 +28,7 @@ from cleaning_cell.core.geometry.mesh import (
     validate_mesh,
 )
 from cleaning_cell.core.geometry.stain import generate_stain, stain_stats
-from cleaning_cell.core.geometry.surfaces import SURFACES, make_surface
+from cleaning_cell.core.geometry.surfaces import make_surface
 
 FORMAT = 'cleaning_cell.part/1'
 MESH_FILE, STAIN_FILE, INFO_FILE = 'mesh.ply', 'stain.npy', 'part.json'
@@ -50,103 +49,67 @@ class PreparedPart:
     folder: Path | None = None
 
 
-def part_names(cfg: Config) -> list[str]:
-    """Names of the parts in the parts config ``cfg`` (``parts:`` keys)."""
-    return sorted(cfg.section('parts').data)
+class PartSpecError(ValueError):
+    """A part's description (generator, params) that cannot be built; the config layer names
+    the parts.yaml entry."""
 
 
-def demo_part_name(cfg: Config) -> str:
-    """The ``demo_part`` entry of the parts config ``cfg`` (the main job's built-in part)."""
-    return cfg.get_str('demo_part', choices=sorted(cfg.section('parts').data))
+#: stain field -> (default, lo, hi) of a part's stain (explicit values and parts.yaml's)
+STAIN_FIELDS: dict[str, tuple[int, int, int]] = {
+    'n_faces': (-1, 0, 2 ** 31), 'seed': (0, 0, 2 ** 63 - 1), 'n_blobs': (3, 1, 1000),
+    'max_passes': (3, 1, 127)}
 
 
-def build_part(part: str, cfg: Config, *, tip_area: float,
-               max_face_area: float | None = None, stain_faces: int | None = None,
-               seed: int | None = None, n_blobs: int | None = None,
-               max_passes: int | None = None, max_faces: int = MAX_FACES,
-               progress: Progress | None = None) -> PreparedPart:
-    """Build part ``part`` of the parts config ``cfg`` (parts.yaml) in memory; keyword
-    arguments override it. ``tip_area`` (m^2, :func:`tip_area` of cell.yaml) bounds the faces
-    of a ``mesh:`` entry without its own ``max_face_area``.
+def stain_spec(stain_faces: int | None = None, seed: int | None = None,
+               n_blobs: int | None = None, max_passes: int | None = None,
+               base: dict | None = None) -> dict:
+    """Stain settings: explicit values (checked against :data:`STAIN_FIELDS`) win over
+    ``base`` (a part's own stain, already checked), then the defaults (``n_faces`` -1: a
+    fraction of the faces, :data:`DEFAULT_STAIN_FRACTION`)."""
+    base = base or {}
+    out = {}
+    for key, value in zip(STAIN_FIELDS, (stain_faces, seed, n_blobs, max_passes), strict=True):
+        default, lo, hi = STAIN_FIELDS[key]
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f'{key} must be an integer in [{lo}, {hi}], got {value!r}')
+            out[key] = value
+        else:
+            out[key] = base.get(key, default)
+    return out
 
-    A part is either ``generator:`` (+ ``params``) of core.geometry.surfaces, or ``mesh:`` a file
-    (STL/OBJ/PLY; a relative path is taken from the parts YAML's folder) with ``scale`` (metres
-    per file unit, default 1) and optional ``max_face_area`` (default the tool tip area); both
-    take ``stain: {n_faces, seed, n_blobs, max_passes}``. A mesh file goes through the same
-    checks as ``prepare_part --mesh`` (:func:`check_part_mesh`).
+
+def build_generated_part(part: str, generator: str, params: dict, area: float,
+                         own_area: float, st: dict, max_faces: int = MAX_FACES,
+                         progress: Progress | None = None, source: str = '',
+                         config: str = '') -> PreparedPart:
+    """A part of a core.geometry.surfaces ``generator`` with ``params`` at faces of at most
+    ``area`` m^2 (``own_area``: the part's own face size, which bounds the face count a finer
+    ``area`` makes: over ``max_faces`` is refused before the work), stained by ``st``
+    (:func:`stain_spec`). ``source`` names the part in errors, ``config`` its file in
+    part.json.
 
     Raises:
-        ConfigError: unknown part or a bad field (the message names file, field, value).
-        MeshError: the mesh file is unusable (the message names it).
-        ValueError: a bad override, more than ``max_faces`` faces, or a stain that does not
-            fit the mesh.
+        PartSpecError: the generator refuses ``params`` (the message starts with ``source``).
+        ValueError: more than ``max_faces`` faces; MeshError: a bad generated mesh.
     """
-    parts = cfg.section('parts')
-    if part not in parts.data:
-        known = ', '.join(sorted(parts.data))
-        raise ConfigError(f'{cfg.source}: no part {part!r} (parts: {known})')
-    spec = parts.section(part)
-    if spec.has('mesh') and spec.has('generator'):
-        raise ConfigError(f'{spec.source}: give either \'generator\' or \'mesh\', not both')
-    if spec.has('mesh'):
-        return _with_views(spec, _build_mesh_entry(
-            part, spec, Path(cfg.source).parent, tip_area, max_face_area, stain_faces, seed,
-            n_blobs, max_passes, max_faces, progress))
-    if not spec.has('generator'):
-        raise ConfigError(f'{spec.source}: field \'generator\': missing (or give \'mesh\': '
-                          'a mesh file, with \'scale\')')
-    generator = spec.get_str('generator', choices=list(SURFACES))
-    params = spec.get('params', {}) or {}
-    if not isinstance(params, dict):
-        raise ConfigError(f'{spec.source}: field \'params\': must be a mapping, got {params!r}')
-    area = _positive('max_face_area', max_face_area) if max_face_area is not None \
-        else spec.get_float('max_face_area', lo=1e-12, hi=1.0)
-    st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)
-    own_area = spec.get_float('max_face_area', lo=1e-12, hi=1.0)
     if area < own_area:        # the face budget, from the part at its own face size
-        try:
-            coarse = make_surface(generator, **params, max_face_area=own_area, name=part)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f'{spec.source}: {exc}') from None
-        _check_face_budget(coarse, area, max_faces, f'{spec.source} (generated {generator})')
+        coarse = _generate(generator, params, own_area, part, source)
+        _check_face_budget(coarse, area, max_faces, f'{source} (generated {generator})')
         if progress is not None and estimate_subdivided_faces(coarse, area) > PROGRESS_FACES:
             progress(f'building {part}: about {estimate_subdivided_faces(coarse, area):,} '
                      'faces')
+    mesh = _generate(generator, params, area, part, source)
+    mesh, _ = check_part_mesh(mesh, f'{source} (generated {generator})')
+    return _finish(mesh, st, area, {'kind': 'generator', 'generator': generator,
+                                    'params': params, 'config': config})
+
+
+def _generate(generator: str, params: dict, area: float, part: str, source: str) -> PartMesh:
     try:
-        mesh = make_surface(generator, **params, max_face_area=area, name=part)
+        return make_surface(generator, **params, max_face_area=area, name=part)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f'{spec.source}: {exc}') from None
-    mesh, _ = check_part_mesh(mesh, f'{spec.source} (generated {generator})')
-    source = {'kind': 'generator', 'generator': generator, 'params': params,
-              'config': cfg.source}
-    return _with_views(spec, _finish(mesh, st, area, source))
-
-
-def _with_views(spec: Config, prepared: PreparedPart) -> PreparedPart:
-    """Record the entry's ``observation_views`` (default 1) in part.json: the job shows a
-    prepared folder to the camera in as many views as its parts.yaml entry."""
-    prepared.info['observation_views'] = spec.get_int('observation_views', 1, lo=1, hi=100)
-    return prepared
-
-
-def node_part_mesh(part_folder: str = '', mesh_file: str = '', part: str = '', *,
-                   parts: Config, tip_area: float) -> PartMesh:
-    """The part mesh a node works on, by its parameters, first that is set: a prepared folder's
-    mesh.ply, a mesh file, or the part of the parts config ``parts`` (default its demo part)
-    built exactly as :func:`build_part` builds it for the driver (same triangle order; the
-    stain is not read; ``tip_area`` as there).
-
-    Every source goes through :func:`check_part_mesh` (NaN, size, degenerate faces,
-    winding, faces wound inwards).
-
-    Raises:
-        MeshError, ValueError: the file or part cannot be loaded (the message names it).
-    """
-    if part_folder:
-        return load_prepared_mesh(part_folder)
-    if mesh_file:
-        return load_part_mesh(mesh_file)
-    return build_part(part or demo_part_name(parts), parts, tip_area=tip_area).mesh
+        raise PartSpecError(f'{source}: {exc}') from None
 
 
 def check_part_mesh(mesh: PartMesh, source: str, fix_orientation: bool = False
@@ -195,15 +158,17 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
                  max_face_area: float | None = None, stain_faces: int | None = None,
                  seed: int | None = None, n_blobs: int | None = None,
                  max_passes: int | None = None, scale: float = 1.0,
-                 parts: Config | None = None, tip_area: float, force: bool = False,
+                 builder: Callable[..., PreparedPart] | None = None, tip_area: float,
+                 force: bool = False,
                  max_faces: int = MAX_FACES, progress: Progress | None = None,
                  check: Callable[[PreparedPart], None] | None = None) -> PreparedPart:
     """Prepare a part and write ``<out>/<name>/{mesh.ply, stain.npy, part.json}``.
 
-    Either ``part`` (a name in the parts config ``parts``; overrides as in :func:`build_part`)
+    Either ``part`` (a name ``builder`` builds: the config layer's ``build_part`` of
+    parts.yaml, called with the overrides as keywords)
     or ``mesh_path`` (an STL/OBJ/PLY in metres, or in other units with ``scale`` metres per file
     unit; ``max_face_area`` defaults to ``tip_area``, the tool tip area pi d^2 / 4 of cell.yaml
-    (:func:`tip_area`), ``stain_faces`` to
+    (``settings.geometry.tip_area``), ``stain_faces`` to
     6.4 % of the faces, ``seed`` to 0).
 
     An existing, non-empty ``<out>/<name>`` is refused before any work unless ``force``; a mesh
@@ -212,7 +177,7 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
     (e.g. the cell fit) may refuse the built part by raising, before anything is written.
 
     Raises:
-        MeshError, ConfigError, ValueError: bad input, with a message naming it.
+        MeshError, ValueError: bad input, with a message naming it.
     """
     if (part is None) == (mesh_path is None):
         raise ValueError('give exactly one of a part name or a mesh file')
@@ -224,11 +189,11 @@ def prepare_part(part: str | None = None, out: str | os.PathLike = 'out/parts', 
         raise ValueError(f'{target}: already exists (a part prepared before?); use --force to '
                          'overwrite it, or another --out / --name')
     if part is not None:
-        if parts is None:
+        if builder is None:
             raise ValueError('a part name needs the parts config')
-        prepared = build_part(part, parts, tip_area=tip_area, max_face_area=max_face_area,
-                              stain_faces=stain_faces, seed=seed, n_blobs=n_blobs,
-                              max_passes=max_passes, max_faces=max_faces, progress=progress)
+        prepared = builder(part, max_face_area=max_face_area, stain_faces=stain_faces,
+                           seed=seed, n_blobs=n_blobs, max_passes=max_passes,
+                           max_faces=max_faces, progress=progress)
     else:
         prepared = _prepare_file(Path(mesh_path), label, tip_area, max_face_area, stain_faces,
                                  seed, n_blobs, max_passes, scale, max_faces, progress)
@@ -307,37 +272,11 @@ def read_part_info(folder: str | os.PathLike) -> dict:
 
 # --------------------------------------------------------------------------- helpers
 
-def _positive(field_name: str, value: float) -> float:
+def positive(field_name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) \
             or not math.isfinite(value) or value <= 0:
         raise ValueError(f'{field_name} must be a positive number, got {value!r}')
     return float(value)
-
-
-def _stain_spec(spec: Config | None, stain_faces: int | None, seed: int | None,
-                n_blobs: int | None, max_passes: int | None) -> dict:
-    """Stain settings: explicit values win over the config's ``stain`` section."""
-    st = spec.section('stain') if spec is not None and spec.has('stain') else None
-
-    def pick(key: str, value: int | None, default: int | None, lo: int, hi: int) -> int | None:
-        if value is not None:
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ValueError(f'{key} must be an integer in [{lo}, {hi}], got {value!r}')
-            return value
-        if st is not None and (default is None or st.has(key)):
-            return st.get_int(key, lo=lo, hi=hi)
-        return default
-
-    return {'n_faces': pick('n_faces', stain_faces, None if st else -1, 0, 2 ** 31),
-            'seed': pick('seed', seed, None if st else 0, 0, 2 ** 63 - 1),
-            'n_blobs': pick('n_blobs', n_blobs, 3, 1, 1000),
-            'max_passes': pick('max_passes', max_passes, 3, 1, 127)}
-
-
-def tip_area(cell: Config) -> float:
-    """m^2, the tool tip area pi d^2 / 4 of cell.yaml (the default face size bound)."""
-    d = cell.get_float('tool.tip_diameter', lo=1e-4, hi=1.0)
-    return math.pi * d * d / 4.0
 
 
 def _check_face_budget(mesh: PartMesh, area: float, max_faces: int, src: str) -> int:
@@ -356,7 +295,7 @@ def _check_face_budget(mesh: PartMesh, area: float, max_faces: int, src: str) ->
                      'or raise --max-faces')
 
 
-def _prepare_mesh(raw: PartMesh, src: str, area: float, scale: float, st: dict,
+def prepare_mesh(raw: PartMesh, src: str, area: float, scale: float, st: dict,
                   max_faces: int, progress: Progress | None, source: dict) -> PreparedPart:
     """Scale, check (flipping a surface wound inwards, with a warning), bound, subdivide,
     check again, stain."""
@@ -386,43 +325,12 @@ def _prepare_file(path: Path, name: str | None, tip_area: float, max_face_area: 
                   stain_faces: int | None, seed: int | None, n_blobs: int | None,
                   max_passes: int | None, scale: float, max_faces: int = MAX_FACES,
                   progress: Progress | None = None) -> PreparedPart:
-    scale = _positive('scale', scale)
-    area = _positive('max_face_area', tip_area if max_face_area is None else max_face_area)
-    st = _stain_spec(None, stain_faces, seed, n_blobs, max_passes)
+    scale = positive('scale', scale)
+    area = positive('max_face_area', tip_area if max_face_area is None else max_face_area)
+    st = stain_spec(stain_faces, seed, n_blobs, max_passes)
     raw = load_mesh(path, validate=False, name=name or path.stem)
-    return _prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
+    return prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
                          {'kind': 'file', 'path': str(path.resolve())})
-
-
-def _build_mesh_entry(part: str, spec: Config, base: Path, tip_area: float,
-                      max_face_area: float | None,
-                      stain_faces: int | None, seed: int | None, n_blobs: int | None,
-                      max_passes: int | None, max_faces: int,
-                      progress: Progress | None) -> PreparedPart:
-    """A parts.yaml ``mesh:`` entry: the file (relative to the YAML's folder), ``scale``,
-    ``max_face_area`` (default the tool tip area) and ``stain``, prepared as
-    ``prepare_part --mesh`` prepares a file."""
-    rel = spec.get_str('mesh')
-    if not rel:
-        raise ConfigError(f'{spec.source}: field \'mesh\': empty path')
-    path = Path(rel).expanduser()
-    path = path if path.is_absolute() else base / path
-    scale = spec.get_float('scale', 1.0, lo=1e-9, hi=1e3)
-    if max_face_area is not None:
-        area = _positive('max_face_area', max_face_area)
-    elif spec.has('max_face_area'):
-        area = spec.get_float('max_face_area', lo=1e-12, hi=1.0)
-    else:
-        area = tip_area
-    if spec.has('params'):
-        raise ConfigError(f'{spec.source}: field \'params\': only for a \'generator\' part')
-    st = _stain_spec(spec, stain_faces, seed, n_blobs, max_passes)
-    try:
-        raw = load_mesh(path, validate=False, name=part)
-    except MeshError as exc:
-        raise MeshError(f'{spec.source}: field \'mesh\': {exc}') from None
-    return _prepare_mesh(raw, str(path), area, scale, st, max_faces, progress,
-                         {'kind': 'file', 'path': str(path.resolve()), 'config': spec.source})
 
 
 def _finish(mesh: PartMesh, st: dict, max_face_area: float, source: dict) -> PreparedPart:

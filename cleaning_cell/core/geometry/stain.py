@@ -12,7 +12,6 @@ import numpy as np
 import scipy.sparse
 from scipy.sparse.csgraph import dijkstra
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import PartMesh
 
 N_FOURIER = 12          # random Fourier features of the smooth noise that roughens blob outlines
@@ -113,23 +112,6 @@ def count_components(mesh: PartMesh, face_mask: np.ndarray) -> int:
     sub = mesh.face_adjacency_matrix[ids][:, ids]
     n, _ = scipy.sparse.csgraph.connected_components(sub, directed=False)
     return int(n)
-
-
-def stain_for(part_name: str, mesh: PartMesh, cfg: Config) -> np.ndarray:
-    """The stain of ``parts.<part_name>.stain`` in the parts config ``cfg`` (n_faces, seed,
-    n_blobs, max_passes).
-
-    Raises:
-        cleaning_cell.config.ConfigError: missing part or bad stain fields.
-        ValueError: the stain does not fit the mesh (e.g. more faces than it has).
-    """
-    if not cfg.has(f'parts.{part_name}'):
-        names = sorted(cfg.get('parts', {}) or {})
-        raise ConfigError(f'{cfg.source}: no part {part_name!r} (parts: {", ".join(names)})')
-    st = cfg.section(f'parts.{part_name}.stain')
-    return generate_stain(mesh, st.get_int('n_faces', lo=0), st.get_int('seed', lo=0),
-                          st.get_int('n_blobs', 3, lo=1), st.get_int('max_passes', 3, lo=1,
-                                                                   hi=127))
 
 
 # --------------------------------------------------------------------------- helpers

@@ -29,7 +29,8 @@ def make_reachability(robot: RobotModel, method: str = 'fast', tilt_tolerance_de
     """The reachability test of ``robot``: ``'fast'`` (analytic, per robot kind) or ``'exact'``.
 
     ``joint_margin`` (rad, >= 0): joints must stay this far inside their limits (cell.yaml
-    ``reachability.joint_margin_deg`` via ``settings.kinematics.reachability_from_config``; 0 = the bare limits).
+    ``reachability.joint_margin_deg`` via ``settings.kinematics.reachability_from_config``;
+    0 = the bare limits).
     ``kw`` go to the implementation (exact: seeds, rng_seed, position_tol, witness; fast:
     rings).
     """

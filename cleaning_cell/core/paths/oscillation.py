@@ -44,8 +44,9 @@ CHOICES: dict[str, tuple[str, ...]] = {'oscillation': PATTERNS, 'plane': PLANES}
 @dataclass(frozen=True)
 class ProcessParameters:
     """What travels with every contact path to the driver (§VIII), SI units. Every field is
-    required: the values come from config/process.yaml (``settings.paths.process_from_config``) or a
-    learned process file, the one source of the defaults."""
+    required: the values come from config/process.yaml
+    (``settings.paths.process_from_config``) or a learned process file, the one source of the
+    defaults."""
 
     speed: float
     normal_force: float

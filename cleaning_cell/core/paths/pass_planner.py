@@ -54,9 +54,9 @@ MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
 @dataclass(frozen=True)
 class TrajectorySettings:
     """Everything the pass planner needs besides the part, the arms and the process: every
-    field from config/trajectory.yaml and cell.yaml (``settings.paths.settings_from_config``; no value is
-    repeated here). Units: metres, seconds, radians; ``velocity_limits`` (7,) rad/s of the
-    cleaning arm (cell.yaml ``robots.cleaner.velocity_limits_deg_s``)."""
+    field from config/trajectory.yaml and cell.yaml (``settings.paths.settings_from_config``;
+    no value is repeated here). Units: metres, seconds, radians; ``velocity_limits`` (7,)
+    rad/s of the cleaning arm (cell.yaml ``robots.cleaner.velocity_limits_deg_s``)."""
 
     raster: RasterSettings
     track: TrackSettings
@@ -182,7 +182,8 @@ class PassPlanner:
         settings: TrajectorySettings (``settings.paths.settings_from_config``).
         process: ProcessParameters (process.yaml or a learned file): the contact speed v.
         holder: the holding arm (TCP = flange), for the setup's joint target (optional).
-        T_flange_part: the grasp, (4, 4) (``settings.paths.grasp_from_config``; needed with a holder).
+        T_flange_part: the grasp, (4, 4) (``settings.paths.grasp_from_config``; needed with a
+            holder).
 
     Nothing here reads a file: ``cleaning_cell.configured.pass_planner`` builds one from the
     cell's config files.

@@ -7,7 +7,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.transforms import invert
 
 Mat4 = NDArray[np.float64]
@@ -73,24 +72,6 @@ def camera_pose_from_eye_target(eye: ArrayLike, target: ArrayLike,
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
     return T
-
-
-def camera_from_config(cfg: Config) -> CameraModel:
-    """The cell camera from the ``camera:`` section of cell.yaml."""
-    w = cfg.get_int('camera.width', lo=1, hi=10000)
-    h = cfg.get_int('camera.height', lo=1, hi=10000)
-    near = cfg.get_float('camera.near', lo=1e-4, hi=100.0)
-    far = cfg.get_float('camera.far', lo=1e-3, hi=1000.0)
-    if far <= near:
-        raise ConfigError(f'{cfg.source}: field \'camera.far\': {far} must exceed near {near}')
-    try:
-        T = camera_pose_from_eye_target(cfg.get_vector('camera.eye', 3),
-                                        cfg.get_vector('camera.target', 3))
-    except ValueError as exc:
-        raise ConfigError(f'{cfg.source}: fields camera.eye/camera.target: {exc}') from None
-    return CameraModel(w, h, cfg.get_float('camera.fx', lo=1e-3),
-                       cfg.get_float('camera.fy', lo=1e-3), cfg.get_float('camera.cx'),
-                       cfg.get_float('camera.cy'), near, far, T)
 
 
 def project(camera: CameraModel, points_camera: ArrayLike

@@ -13,7 +13,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import apply, invert, rotation_angle
 from cleaning_cell.core.perception.camera_model import CameraModel
@@ -61,24 +60,6 @@ class LocalisationParams:
     max_contradiction: float = 0.15       # fraction of model pixels where the camera sees past
     contradiction_tolerance: float = 0.012
     seed: int = 11
-
-    @classmethod
-    def from_config(cls, cfg: Config, section: str = 'localisation') -> LocalisationParams:
-        """Read every field from ``section`` of a config (missing fields keep defaults)."""
-        d = cls()
-        kw: dict = {}
-        for name, default in d.__dict__.items():
-            key = f'{section}.{name}'
-            if not cfg.has(key):
-                continue
-            if isinstance(default, tuple):
-                kw[name] = tuple(cfg.get_vector(key, 3))
-            elif isinstance(default, int):
-                kw[name] = cfg.get_int(key, lo=0 if name == 'seed' else 1)
-            else:
-                kw[name] = cfg.get_float(key, lo=0.0)
-        return cls(**kw)
-
 
 @dataclass(frozen=True)
 class Symmetry:

@@ -11,11 +11,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.mesh import PartMesh
-from cleaning_cell.core.geometry.transforms import apply, make_transform
+from cleaning_cell.core.geometry.transforms import apply
 from cleaning_cell.core.kinematics.robots import RobotModel
-from cleaning_cell.core.perception.camera_model import CameraModel, camera_from_config
+from cleaning_cell.core.perception.camera_model import CameraModel
 from cleaning_cell.core.perception.cleaning_performance import (
     CleaningPerformance,
     cleaning_performance,
@@ -36,7 +35,6 @@ from cleaning_cell.core.perception.triangle_passes import (
     stain_from_frame,
 )
 from cleaning_cell.files import atomic_write
-from cleaning_cell.settings.kinematics import load_robot
 
 STATE_SCHEMA = 'cleaning_cell/observer_state'
 STATE_VERSION = 1
@@ -109,18 +107,6 @@ class StainObserver:
         self.model = part_model(mesh, loc_params)
         self.passes: NDArray[np.int64] | None = None
         self.observed = np.zeros(mesh.n_faces, bool)
-
-    @classmethod
-    def from_config(cls, mesh: PartMesh, perception: Config, cell: Config) -> StainObserver:
-        """From perception.yaml and cell.yaml (camera, grasp, both arms)."""
-        return cls(mesh, camera_from_config(cell), LocalisationParams.from_config(perception),
-                   SegmentationParams.from_config(perception),
-                   VisibilityParams.from_config(
-                       perception, cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0)),
-                   {arm: load_robot(arm, cell) for arm in ('holder', 'cleaner')},
-                   make_transform(cell.get_vector('grasp.xyz', 3),
-                                  cell.get_vector('grasp.rpy', 3)),
-                   keep_palette=perception.get_bool('segmentation.keep_palette', True))
 
     def prior_from_flange(self, T_world_flange: ArrayLike) -> NDArray[np.float64]:
         """Prior part pose from the holder's flange pose (4, 4) and the grasp."""

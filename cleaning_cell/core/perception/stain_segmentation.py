@@ -9,8 +9,6 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
-
 
 class SegmentationError(ValueError):
     """The image cannot be segmented (no part pixels, all black, ...); the message says why."""
@@ -39,24 +37,6 @@ class SegmentationParams:
     max_pixels: int = 60000
     shading_correction: bool = True
     colour_space: str = 'log_rgb'
-
-    @classmethod
-    def from_config(cls, cfg: Config, section: str = 'segmentation') -> SegmentationParams:
-        """Fields from ``section`` of a config (missing fields keep their defaults)."""
-        d = cls()
-        f = f'{section}.'
-        return cls(
-            n_clusters=cfg.get_int(f + 'n_clusters', d.n_clusters, lo=2, hi=16),
-            seed=cfg.get_int(f + 'seed', d.seed, lo=0),
-            attempts=cfg.get_int(f + 'attempts', d.attempts, lo=1, hi=100),
-            min_separation=cfg.get_float(f + 'min_separation', d.min_separation, lo=0.0),
-            min_gap_ratio=cfg.get_float(f + 'min_gap_ratio', d.min_gap_ratio, lo=0.0),
-            min_brightness=cfg.get_float(f + 'min_brightness', d.min_brightness, lo=0.0),
-            max_pixels=cfg.get_int(f + 'max_pixels', d.max_pixels, lo=100),
-            shading_correction=cfg.get_bool(f + 'shading_correction', d.shading_correction),
-            colour_space=cfg.get_str(f + 'colour_space', d.colour_space,
-                                     choices=('rgb', 'log_rgb')))
-
 
 @dataclass
 class Segmentation:

@@ -9,7 +9,6 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import apply, invert, rotate
 from cleaning_cell.core.perception.camera_model import CameraModel, depth_noise_sigma, project
@@ -63,20 +62,6 @@ class VisibilityParams:
     min_tolerance: float = 0.004
     pose_margin: float = 0.003
     max_view_angle_deg: float = 75.0
-
-    @classmethod
-    def from_config(cls, cfg: Config, sigma_at_1m: float, section: str = 'visibility'
-                    ) -> VisibilityParams:
-        """Fields from ``section`` of a config; the noise model from the camera's."""
-        d = cls()
-        f = f'{section}.'
-        return cls(sigma_at_1m=float(sigma_at_1m),
-                   k_sigma=cfg.get_float(f + 'k_sigma', d.k_sigma, lo=0.0),
-                   min_tolerance=cfg.get_float(f + 'min_tolerance', d.min_tolerance, lo=0.0),
-                   pose_margin=cfg.get_float(f + 'pose_margin', d.pose_margin, lo=0.0),
-                   max_view_angle_deg=cfg.get_float(f + 'max_view_angle_deg',
-                                                    d.max_view_angle_deg, lo=0.0, hi=90.0))
-
 
 @dataclass
 class PartView:
