@@ -30,7 +30,7 @@ from cleaning_cell.configured import build_part, load_robot  # noqa: E402
 from cleaning_cell.core.geometry.transforms import invert  # noqa: E402
 from cleaning_cell.core.kinematics.ik import solve_tool_ik  # noqa: E402
 from cleaning_cell.core.motion.collision import CellCollision  # noqa: E402
-from cleaning_cell.core.motion.free_motion import FreeMotionPlanner  # noqa: E402
+from cleaning_cell.settings.motion import cell_collision, free_motion_planner  # noqa: E402
 
 APPROACH = 0.03   # m above the surface (trajectory.yaml motion.clearance)
 
@@ -123,10 +123,10 @@ def main(argv: list[str] | None = None) -> int:
     cell = load_config('cell.yaml')
     mesh = build_part('demo_bowl').mesh
     t = time.perf_counter()
-    cc = CellCollision.from_config(cell, mesh.vertices, mesh.faces)
+    cc = cell_collision(cell, mesh.vertices, mesh.faces)
     print(f'demo bowl: {len(mesh.faces)} triangles; CellCollision built in '
           f'{time.perf_counter() - t:.2f} s; {len(cc._pairs)} pairs checked')
-    planner = FreeMotionPlanner.from_config(cell, cc)
+    planner = free_motion_planner(cell, cc)
     s = planner.settings
     print(f'{s.planner}, time limit {s.time_limit:g} s, max_step {s.max_step * 1000:.0f} mm, '
           f'margin {s.collision_margin * 1000:.0f} mm, seed {s.seed}')

@@ -40,6 +40,7 @@ from cleaning_cell.core.params.experiment import ExperimentResult, region_mask  
 from cleaning_cell.core.paths.oscillation import ProcessParameters  # noqa: E402
 from cleaning_cell.settings.params import learning_from_config  # noqa: E402
 from cleaning_cell.settings.paths import process_from_config  # noqa: E402
+from cleaning_cell.settings.sim import abrasion_constants  # noqa: E402
 
 
 class TrueModel:
@@ -47,12 +48,12 @@ class TrueModel:
 
     def __init__(self, lc):
         from cleaning_cell.configured import build_part  # noqa: PLC0415
-        from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel  # noqa: PLC0415
+        from cleaning_cell.sim.abrasion import AbrasionModel  # noqa: PLC0415
 
         sim = load_config('sim.yaml')
         cell = load_config('cell.yaml')
         r = 0.5 * cell.get_float('tool.tip_diameter')
-        self.model = AbrasionModel(AbrasionConstants.from_config(sim, r))
+        self.model = AbrasionModel(abrasion_constants(sim, r))
         self.layer = sim.get_float('part.layer_thickness')
         pp = build_part(lc.part)
         c = pp.mesh.face_centroids

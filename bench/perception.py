@@ -192,13 +192,13 @@ def run(n_poses: int) -> str:
 def sim_frame(mesh, model, truth, camera, cell, sim, loc_params, seg_params, vis_params) -> str:
     """One frame of the real SimCell (both arms, the held part, the sim's stain texture)."""
     try:
-        from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
+        from cleaning_cell.settings.sim import sim_cell  # noqa: PLC0415
     except ImportError as exc:
         return f'SimCell frame: not run ({exc}).'
     try:
         layer = sim.get_float('part.layer_thickness')
-        with SimCell(mesh.vertices, mesh.faces, truth * layer, cell, sim,
-                     load_config('trajectory.yaml')) as sc:
+        with sim_cell(mesh.vertices, mesh.faces, truth * layer, cell, sim,
+                      load_config('trajectory.yaml')) as sc:
             frame = sc.capture()
             T_true = sc.part_pose()
             grasp = make_transform(cell.get_vector('grasp.xyz', 3),

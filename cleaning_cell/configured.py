@@ -98,14 +98,12 @@ def sim_cell(vertices, faces, thickness, cell: Config | None = None, sim: Config
              traj: Config | None = None, passes: bool = False):
     """A SimCell with cell.yaml, sim.yaml and trajectory.yaml (defaults); ``passes``: the
     stain is paint layers per triangle (:meth:`SimCell.from_passes`), else thickness (m)."""
-    from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
+    from cleaning_cell.settings.sim import sim_cell as _sim_cell  # noqa: PLC0415
 
-    args = (cell if cell is not None else load_config('cell.yaml'),
-            sim if sim is not None else load_config('sim.yaml'),
-            traj if traj is not None else load_config('trajectory.yaml'))
-    if passes:
-        return SimCell.from_passes(vertices, faces, thickness, *args)
-    return SimCell(vertices, faces, thickness, *args)
+    return _sim_cell(vertices, faces, thickness,
+                     cell if cell is not None else load_config('cell.yaml'),
+                     sim if sim is not None else load_config('sim.yaml'),
+                     traj if traj is not None else load_config('trajectory.yaml'), passes)
 
 
 def sim_cell_from_passes(vertices, faces, passes, cell: Config | None = None,

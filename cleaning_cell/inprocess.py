@@ -91,14 +91,9 @@ def contact_check(motions, q_holder: NDArray):
 def make_free_motions(cell: Config, mesh, grasp: NDArray):
     """The collision-checked free-motion planner of the cell (pinocchio + coal collision
     model, OMPL): what every executor of the job plans its free moves with."""
-    from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
-    from cleaning_cell.core.motion.free_motion import (  # noqa: PLC0415
-        FreeMotionPlanner,
-        FreeMotionSettings,
-    )
+    from cleaning_cell.settings.motion import cell_collision, free_motion_planner  # noqa: PLC0415
 
-    collision = CellCollision.from_config(cell, mesh.vertices, mesh.faces, grasp)
-    return FreeMotionPlanner(collision, FreeMotionSettings.from_config(cell))
+    return free_motion_planner(cell, cell_collision(cell, mesh.vertices, mesh.faces, grasp))
 
 
 class InProcessCell:

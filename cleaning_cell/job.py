@@ -31,7 +31,7 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
     from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings, JobStore  # noqa
     from cleaning_cell.inprocess import InProcessCell, part_views  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
-    from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415
+    from cleaning_cell.configured import sim_cell  # noqa: PLC0415
     from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
 
     out.mkdir(parents=True, exist_ok=True)
@@ -40,8 +40,8 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
     prepared = build_part(name)
     mesh = prepared.mesh
     log(f'part {name!r}: {mesh.n_faces} triangles, {mesh.total_area * 1e4:.1f} cm^2')
-    sim = SimCell.from_passes(mesh.vertices, mesh.faces, prepared.stain, cell_cfg,
-                              load_config('sim.yaml'), load_config('trajectory.yaml'))
+    sim = sim_cell(mesh.vertices, mesh.faces, prepared.stain, cell_cfg,
+                   load_config('sim.yaml'), load_config('trajectory.yaml'), passes=True)
     try:
         cell = InProcessCell(mesh, sim, cell_cfg)
         store = JobStore(out / 'job')

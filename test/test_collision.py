@@ -9,7 +9,9 @@ from cleaning_cell.config import load_config
 from cleaning_cell.configured import load_robot
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.motion.collision import ALLOWED_PAIRS, CONTACT_PAIRS, CellCollision
+from cleaning_cell.core.motion.collision import ALLOWED_PAIRS, CONTACT_PAIRS
+from cleaning_cell.settings.motion import cell_collision
+from cleaning_cell.settings.sim import sim_world
 
 CELL = load_config('cell.yaml')
 Q_HOLDER = np.array(CELL.get('robots.holder.home'))
@@ -31,7 +33,7 @@ def mesh():
 
 @pytest.fixture(scope='module')
 def cc(mesh):
-    return CellCollision.from_config(CELL, mesh.vertices, mesh.faces)
+    return cell_collision(CELL, mesh.vertices, mesh.faces)
 
 
 def self_pair(name: str) -> bool:
@@ -126,7 +128,7 @@ def test_tool_face_contact(cc, mesh):
 
 
 def test_set_grasp_moves_the_part(mesh):
-    c = CellCollision.from_config(CELL, mesh.vertices, mesh.faces)
+    c = cell_collision(CELL, mesh.vertices, mesh.faces)
     q = tool_on_part(c, mesh, 0.002)
     assert not c.is_valid(Q_HOLDER, q)
     c.set_grasp(make_transform([0.0, 0.0, 0.09], [0.0, 0.0, 0.0]) @ make_transform(
@@ -178,7 +180,6 @@ def agreement(c, cm, world, n, seed):
 
 @pytest.mark.parametrize('part', ['dish', pytest.param('demo_bowl', marks=pytest.mark.slow)])
 def test_agrees_with_sim(part):
-    from cleaning_cell.sim.world import SimWorld
 
     if part == 'dish':
         m, n = dish(), 300
@@ -186,9 +187,9 @@ def test_agrees_with_sim(part):
         from cleaning_cell.configured import build_part
 
         m, n = build_part('demo_bowl').mesh, 300
-    c = CellCollision.from_config(CELL, m.vertices, m.faces)
-    cm = CellCollision.from_config(CELL, m.vertices, m.faces, margin=0.01)
-    world = SimWorld(CELL, load_config('sim.yaml'), m.vertices, m.faces, np.zeros(len(m.faces)))
+    c = cell_collision(CELL, m.vertices, m.faces)
+    cm = cell_collision(CELL, m.vertices, m.faces, margin=0.01)
+    world = sim_world(CELL, load_config('sim.yaml'), m.vertices, m.faces, np.zeros(len(m.faces)))
     try:
         rate, bad = agreement(c, cm, world, n, seed=1)
     finally:

@@ -8,9 +8,10 @@ from test_collision import CELL, Q_CLEANER, Q_HOLDER, dish, tool_on_part
 
 from cleaning_cell.config import Config, ConfigError, load_config
 from cleaning_cell.configured import sim_cell_from_passes
-from cleaning_cell.core.motion.collision import CellCollision
-from cleaning_cell.core.motion.free_motion import FreeMotionPlanner, FreeMotionSettings
+from cleaning_cell.core.motion.free_motion import FreeMotionPlanner
 from cleaning_cell.core.motion.timing import check_limits, time_parameterise
+from cleaning_cell.settings.motion import cell_collision, free_motion_planner, free_motion_settings
+from cleaning_cell.settings.sim import sim_world
 
 #: a cleaner goal under the dish whose straight joint line from home sweeps link 5 through it
 Q_BEHIND = np.array([1.07988812, 0.98843945, -0.08323133, -0.69539486, 1.07976272,
@@ -24,12 +25,12 @@ def mesh():
 
 @pytest.fixture(scope='module')
 def cc(mesh):
-    return CellCollision.from_config(CELL, mesh.vertices, mesh.faces)
+    return cell_collision(CELL, mesh.vertices, mesh.faces)
 
 
 @pytest.fixture(scope='module')
 def planner(cc):
-    return FreeMotionPlanner.from_config(CELL, cc)
+    return free_motion_planner(CELL, cc)
 
 
 @pytest.fixture(scope='module')
@@ -38,7 +39,7 @@ def around(planner):
 
 
 def test_settings_from_config():
-    s = FreeMotionSettings.from_config(CELL)
+    s = free_motion_settings(CELL)
     assert s.planner == 'RRTConnect' and s.max_step <= 0.01 and s.seed == 11
     assert np.allclose(s.velocity_limits['cleaner'][0], np.radians(85.0))
     assert np.allclose(s.acceleration_limits['holder'], np.radians(300.0))
@@ -49,12 +50,12 @@ def test_settings_from_config():
         data = copy.deepcopy(CELL.data)
         data['motion_planning'][field] = value
         with pytest.raises(ConfigError, match=needle) as err:
-            FreeMotionSettings.from_config(Config(data, 'cell.yaml'))
+            free_motion_settings(Config(data, 'cell.yaml'))
         assert 'cell.yaml' in str(err.value) and str(value) in str(err.value)
     data = copy.deepcopy(CELL.data)
     data['robots']['holder']['acceleration_limits_deg_s2'] = [300.0] * 6 + [-1.0]
     with pytest.raises(ConfigError, match='acceleration_limits_deg_s2'):
-        FreeMotionSettings.from_config(Config(data, 'cell.yaml'))
+        free_motion_settings(Config(data, 'cell.yaml'))
 
 
 def test_straight_when_clear(planner, cc):
@@ -80,9 +81,8 @@ def test_around_the_part(around, cc, planner):
 
 
 def test_around_the_part_in_the_sim(around, mesh, cc):
-    from cleaning_cell.sim.world import SimWorld
 
-    world = SimWorld(CELL, load_config('sim.yaml'), mesh.vertices, mesh.faces,
+    world = sim_world(CELL, load_config('sim.yaml'), mesh.vertices, mesh.faces,
                      np.zeros(len(mesh.faces)))
     try:
         world.set_joints('holder', Q_HOLDER)
@@ -121,8 +121,8 @@ def test_timing_profile():
 
 
 def test_deterministic(cc):
-    a = FreeMotionPlanner.from_config(CELL, cc).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
-    b = FreeMotionPlanner.from_config(CELL, cc).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
+    a = free_motion_planner(CELL, cc).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
+    b = free_motion_planner(CELL, cc).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
     assert a.method == b.method == 'rrtconnect'
     assert np.array_equal(a.waypoints, b.waypoints) and np.array_equal(a.q, b.q)
     assert np.array_equal(a.times, b.times)
@@ -149,7 +149,7 @@ def test_goal_in_collision(planner, cc, mesh):
 def test_time_limit(cc):
     import dataclasses
 
-    s = dataclasses.replace(FreeMotionSettings.from_config(CELL), time_limit=0.05)
+    s = dataclasses.replace(free_motion_settings(CELL), time_limit=0.05)
     r = FreeMotionPlanner(cc, s).plan('cleaner', Q_CLEANER, Q_BEHIND, Q_HOLDER)
     if not r.ok:  # RRTConnect may be that quick; if not, it says why, in time
         assert 'no path' in r.reason and r.method == 'rrtconnect', r.reason

@@ -45,8 +45,28 @@ def test_core_never_imports_nodes_or_sim():
     assert not bad, f'core imports a higher layer: {bad}'
 
 
+CONFIG_LAYER = ('cleaning_cell.config', 'cleaning_cell.configured', 'cleaning_cell.settings')
+
+
+@pytest.mark.parametrize('layer', ['core', 'sim'])
+def test_core_and_sim_never_import_the_config_layer(layer):
+    """Configuration at the edge: core/ and sim/ take values and dataclasses; only the config
+    layer (config.py, configured.py, settings/) parses config files, at any import level."""
+    bad = {}
+    for p in (ROOT / 'cleaning_cell' / layer).rglob('*.py'):
+        mods = [m for m in imported_modules(p)
+                if m in CONFIG_LAYER or m.startswith(tuple(c + '.' for c in CONFIG_LAYER))]
+        tree = ast.parse(p.read_text(), str(p))
+        mods += [f'cleaning_cell.{a.name}' for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module == 'cleaning_cell'
+                 for a in node.names if f'cleaning_cell.{a.name}' in CONFIG_LAYER]
+        if mods:
+            bad[str(p.relative_to(ROOT))] = sorted(mods)
+    assert not bad, f'cleaning_cell/{layer} imports the config layer: {bad}'
+
+
 # core/ by the method's parts (README "Layout"), bottom floor first: a subpackage imports only
-# subpackages of lower floors (and config.py, files.py); peers on a floor not each other.
+# subpackages of lower floors (and files.py); peers on a floor not each other.
 CORE_FLOORS = [{'geometry'}, {'kinematics'}, {'motion', 'paths', 'perception'}, {'setups'},
                {'job'}, {'params'}]
 

@@ -9,9 +9,10 @@ import pytest
 
 from cleaning_cell.config import load_config
 from cleaning_cell.settings.paths import process_from_config
-from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, StainState
+from cleaning_cell.settings.sim import abrasion_constants
+from cleaning_cell.sim.abrasion import AbrasionModel, StainState
 
-SIM = AbrasionConstants.from_config(load_config('sim.yaml'), 0.02)
+SIM = abrasion_constants(load_config('sim.yaml'), 0.02)
 #: the model before parameter learning: Preston with the speed efficiency only
 BEFORE = replace(SIM, preston_k=3.2e-8, critical_speed=0.15, force_bandwidth=math.inf,
                  friction=0.0, chatter_deflection=math.inf, loading_speed=0.0,

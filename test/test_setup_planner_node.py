@@ -20,13 +20,13 @@ from visualization_msgs.msg import MarkerArray
 from cleaning_cell import conversions as conv
 from cleaning_cell.config import Config, load_config
 from cleaning_cell.configured import build_part, grasp_from_config, load_robot, setup_planner
-from cleaning_cell.core.motion.collision import CellCollision
 from cleaning_cell.core.setups.setup_planning import (
     make_contact_check,
     part_from_stain,
 )
 from cleaning_cell.inprocess import CONTACT_MARGIN
 from cleaning_cell.qos import LATCHED
+from cleaning_cell.settings.motion import cell_collision
 
 pytestmark = pytest.mark.graph
 FAR = {'space.region_xyz': [0.55, 0.1, 0.0], 'space.hi': [0.1, 0.1, 0.3],
@@ -43,7 +43,7 @@ def core_plan(part, overrides=None):
     planner = setup_planner(Config(data, 'test'), cell)
     if planner.settings.confirm_collision:      # as the node does: the cell's collision model
         grasp = grasp_from_config(cell)
-        collision = CellCollision.from_config(cell, part.mesh.vertices, part.mesh.faces, grasp)
+        collision = cell_collision(cell, part.mesh.vertices, part.mesh.faces, grasp)
         planner.contact_check = make_contact_check(load_robot('holder', cell), grasp, collision,
                                                    CONTACT_MARGIN)
     return planner.plan(part)

@@ -8,6 +8,7 @@ from processes import process
 
 from cleaning_cell.config import load_config
 from cleaning_cell.core.paths.oscillation import process_value_error, validate_process
+from cleaning_cell.settings.sim import abrasion_constants
 from cleaning_cell.sim.abrasion import (
     AbrasionConstants,
     AbrasionModel,
@@ -21,7 +22,7 @@ M = AbrasionModel(C)
 
 
 def test_constants_come_from_sim_yaml():
-    c = AbrasionConstants.from_config(load_config('sim.yaml'), 0.02)
+    c = abrasion_constants(load_config('sim.yaml'), 0.02)
     assert c.preston_k > 0 and c.critical_speed > 0 and c.effective_mass > 0
     assert c.contact_area == pytest.approx(math.pi * 0.02 ** 2)
 

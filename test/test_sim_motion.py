@@ -7,7 +7,8 @@ from processes import process
 from cleaning_cell.config import load_config
 from cleaning_cell.configured import sim_cell_from_passes
 from cleaning_cell.core.geometry.surfaces import make_surface
-from cleaning_cell.sim.motion import MotionSettings, RefusedError, canonical_trajectory
+from cleaning_cell.settings.sim import motion_settings
+from cleaning_cell.sim.motion import RefusedError, canonical_trajectory
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +32,7 @@ def cell(mesh):
 
 @pytest.fixture
 def settings():
-    return MotionSettings.from_config(load_config('sim.yaml'), load_config('trajectory.yaml'))
+    return motion_settings(load_config('sim.yaml'), load_config('trajectory.yaml'))
 
 
 def check(settings, names, times, positions):

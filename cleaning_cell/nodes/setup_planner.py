@@ -321,12 +321,11 @@ class SetupPlannerNode(Node):
             grasp_from_config,
             load_robot,
         )
-        from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
         from cleaning_cell.inprocess import CONTACT_MARGIN  # noqa: PLC0415
+        from cleaning_cell.settings.motion import cell_collision  # noqa: PLC0415
 
         grasp = grasp_from_config(self.cell)
-        collision = CellCollision.from_config(self.cell, self.mesh.vertices, self.mesh.faces,
-                                              grasp)
+        collision = cell_collision(self.cell, self.mesh.vertices, self.mesh.faces, grasp)
         return make_contact_check(load_robot('holder', self.cell), grasp, collision,
                                   CONTACT_MARGIN)
 

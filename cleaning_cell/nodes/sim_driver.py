@@ -24,7 +24,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
-from cleaning_cell.configured import build_part, demo_part_name
+from cleaning_cell.configured import build_part, demo_part_name, sim_cell
 from cleaning_cell.core.geometry.parts import load_prepared
 from cleaning_cell.core.paths.oscillation import PROCESS_LIMITS, ProcessParameters
 from cleaning_cell.nodes.driver_commands import Command, DriverCommands
@@ -170,8 +170,8 @@ class SimDriver(DriverCommands, Node):
             name = self.get_parameter('part').value or demo_part_name()
             prepared = build_part(name)
             mesh, passes = prepared.mesh, prepared.stain
-        sim = SimCell.from_passes(mesh.vertices, mesh.faces, passes, cell_cfg, sim_cfg,
-                                  load_config('trajectory.yaml'))
+        sim = sim_cell(mesh.vertices, mesh.faces, passes, cell_cfg, sim_cfg,
+                       load_config('trajectory.yaml'), passes=True)
         if self.get_parameter('realtime').value != sim.settings.realtime:
             sim.settings = _replace(sim.settings, realtime=self.get_parameter('realtime').value)
             sim.runner.s = sim.settings

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.paths.oscillation import ProcessParameters
 
 # The process parameters of the driver contract are defined and checked once, in core
@@ -63,29 +62,6 @@ class AbrasionConstants:
     damage_sharpness: float = 4.0          # n of the damage factor
     noise: float = 0.0                     # sigma of the per-contact Preston factor
     noise_seed: int = 0
-
-    @classmethod
-    def from_config(cls, sim: Config, tool_radius: float) -> AbrasionConstants:
-        def opt(name: str, default: float, lo: float) -> float:
-            field = f'abrasion.{name}'
-            return sim.get_float(field, lo=lo) if sim.has(field) else default
-
-        return cls(sim.get_float('abrasion.preston_k', lo=0.0),
-                   sim.get_float('abrasion.critical_speed', lo=1e-6),
-                   sim.get_float('abrasion.saturation_pressure', lo=1.0),
-                   sim.get_float('impedance.max_deviation', lo=1e-5, hi=0.1),
-                   sim.get_float('impedance.max_force', lo=0.0),
-                   sim.get_float('impedance.effective_mass', lo=1e-3),
-                   tool_radius,
-                   sim.get_float('abrasion.max_normal_angle_deg', 60.0, lo=0.0, hi=90.0),
-                   opt('force_bandwidth', math.inf, 1e-3),
-                   opt('friction', 0.0, 0.0),
-                   opt('chatter_deflection', math.inf, 1e-9),
-                   opt('loading_speed', 0.0, 0.0),
-                   opt('damage_impulse', math.inf, 1e-9),
-                   opt('damage_sharpness', 4.0, 1.0),
-                   opt('noise', 0.0, 0.0),
-                   sim.get_int('abrasion.noise_seed', 0, lo=0))
 
     @property
     def contact_area(self) -> float:

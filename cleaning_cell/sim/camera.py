@@ -8,11 +8,9 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.perception.camera_model import (
     CameraModel,
     backproject,
-    camera_from_config,
     depth_from_zbuffer,
     depth_noise_sigma,
     opengl_projection_matrix,
@@ -65,17 +63,6 @@ class Camera:
         self._view = opengl_view_matrix(model.T_world_camera)
         self._light = [float(v) for v in np.asarray(light_direction, float).reshape(3)]
         self._coeffs = (float(ambient), float(diffuse), float(specular))
-
-    @classmethod
-    def from_config(cls, cell: Config, sim: Config) -> Camera:
-        """The camera of cell.yaml (intrinsics, pose, noise, seed) lit as sim.yaml says."""
-        return cls(camera_from_config(cell),
-                   cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0, hi=0.1),
-                   cell.get_int('camera.seed', lo=0),
-                   sim.get_vector('camera.light_direction', 3),
-                   sim.get_float('camera.ambient', lo=0.0, hi=2.0),
-                   sim.get_float('camera.diffuse', lo=0.0, hi=2.0),
-                   sim.get_float('camera.specular', lo=0.0, hi=2.0))
 
     def render(self, client: int) -> tuple[NDArray[np.uint8], NDArray[np.float64],
                                            NDArray[np.int32]]:

@@ -7,15 +7,15 @@ import os
 import threading
 import zipfile
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.files import atomic_write
-from cleaning_cell.settings.kinematics import load_robot
 from cleaning_cell.sim.abrasion import AbrasionConstants, AbrasionModel, ProcessParams, StainState
 from cleaning_cell.sim.camera import Camera, Frame
 from cleaning_cell.sim.motion import (
@@ -29,7 +29,10 @@ from cleaning_cell.sim.motion import (
     plan_contact,
     run_contact,
 )
-from cleaning_cell.sim.world import ARMS, SimWorld
+from cleaning_cell.sim.world import ARMS, SimWorld, WorldSpec
+
+if TYPE_CHECKING:
+    from cleaning_cell.core.paths.joint_path import TrackSettings
 
 STATE_VERSION = 1   # of the state files written by SimCell.save_state
 
@@ -67,6 +70,24 @@ def face_geometry(vertices: ArrayLike, faces: ArrayLike
     return (a + b + c) / 3.0, cross / norm[:, None], 0.5 * norm
 
 
+@dataclass(frozen=True)
+class SimSpec:
+    """Everything a SimCell is built of (cell.yaml, sim.yaml and trajectory.yaml:
+    ``settings.sim.sim_spec``): the world, the motion settings (the contact path's
+    approach/retract along the tool axis among them), both arms' kinematic models, the path
+    IK's tracking settings (None: the contact path by pose IK), the camera, the abrasion
+    constants, the tool face band (m) and the arms' start configurations (None: home)."""
+
+    world: WorldSpec
+    motion: MotionSettings
+    robots: dict[str, RobotModel]
+    track: TrackSettings | None
+    camera: Camera
+    abrasion: AbrasionConstants
+    face_band: float
+    start: dict[str, NDArray[np.float64] | None] = field(default_factory=dict)
+
+
 class SimCell:
     """The simulated cell. Poses (4, 4) in world, metres; joint arrays (7,) rad in joint order
     1..7; thickness (F,) metres per triangle (triangle index = patch id).
@@ -75,18 +96,16 @@ class SimCell:
         vertices: (V, 3) part mesh in the part frame, metres.
         faces: (F, 3) vertex indices.
         thickness: (F,) initial stain thickness, metres (e.g. passes * part.layer_thickness).
-        cell, sim, traj: cell.yaml, sim.yaml and trajectory.yaml (``traj``: the contact
-            path's approach/retract along the tool axis, ``motion.clearance`` at
-            ``motion.approach_speed``, the distance the planner plans with, and the path IK;
-            ``cleaning_cell.configured.sim_cell`` loads the three).
+        spec: what the cell is built of (:class:`SimSpec`; ``cleaning_cell.configured.sim_cell``
+            reads it from cell.yaml, sim.yaml and trajectory.yaml).
     """
 
     def __init__(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike,
-                 cell: Config, sim: Config, traj: Config):
-        self.cell, self.sim, self.traj = cell, sim, traj
+                 spec: SimSpec):
+        self.spec = spec
         self.lock = threading.RLock()
         self.part_hash = mesh_hash(vertices, faces)
-        self.world = SimWorld(self.cell, self.sim, vertices, faces, thickness)
+        self.world = SimWorld(spec.world, vertices, faces, thickness)
         try:
             self._setup(vertices, faces, thickness)
         except Exception:
@@ -95,11 +114,11 @@ class SimCell:
 
     @classmethod
     def from_passes(cls, vertices: ArrayLike, faces: ArrayLike, passes: ArrayLike,
-                    cell: Config, sim: Config, traj: Config) -> SimCell:
+                    spec: SimSpec) -> SimCell:
         """A cell whose stain is ``passes`` (F,) paint layers per triangle (layer thickness from
         sim.yaml ``part.layer_thickness``)."""
-        layer = sim.get_float('part.layer_thickness', lo=1e-9, hi=1e-2)
-        return cls(vertices, faces, np.asarray(passes, float) * layer, cell, sim, traj)
+        layer = spec.world.layer_thickness
+        return cls(vertices, faces, np.asarray(passes, float) * layer, spec)
 
     @property
     def layer_thickness(self) -> float:
@@ -113,36 +132,32 @@ class SimCell:
         self.world.arms[arm].joint_names = [f'{prefix}{i}' for i in range(1, 8)]
 
     def _setup(self, vertices: ArrayLike, faces: ArrayLike, thickness: ArrayLike) -> None:
-        self.settings = MotionSettings.from_config(self.sim, self.traj)
-        self.robots: dict[str, RobotModel] = {a: load_robot(a, self.cell) for a in ARMS}
+        spec = self.spec
+        self.settings = spec.motion
+        self.robots: dict[str, RobotModel] = dict(spec.robots)
         self.runner = Runner(self.world, self.settings, guard=lambda: self.lock)
         # the controller follows a contact path with the cell's own path IK (the settings the
         # planner tracks paths with), so the arm's redundancy is resolved as planned
         self.path_ik = None
-        if self.sim.get_str('contact.ik', 'path', choices=('path', 'pose')) == 'path':
+        if spec.track is not None:
             from cleaning_cell.core.paths.joint_path import PathIk  # noqa: PLC0415
-            from cleaning_cell.settings.paths import settings_from_config  # noqa: PLC0415
 
-            track = settings_from_config(self.traj, self.cell).track
-            self.path_ik = PathIk(self.robots['cleaner'], track)
-        self.camera = Camera.from_config(self.cell, self.sim)
+            self.path_ik = PathIk(self.robots['cleaner'], spec.track)
+        self.camera = spec.camera
         centroids, normals, self.face_areas = face_geometry(vertices, faces)
-        self.abrasion = AbrasionModel(AbrasionConstants.from_config(
-            self.sim, self.world.tool_geometry.radius))
-        self.stain = StainState(centroids, normals, thickness, self.abrasion,
-                                self.sim.get_float('tool.face_band', lo=0.0, hi=0.05))
+        self.abrasion = AbrasionModel(spec.abrasion)
+        self.stain = StainState(centroids, normals, thickness, self.abrasion, spec.face_band)
         self._shown_version = self.stain.version
         self._frame: tuple[tuple, Frame] | None = None     # (scene key, its frame)
         self.surface = SurfaceQuery(vertices, faces, self.world.part_pose)
         self.force = 0.0
         for arm in ARMS:
-            field = f'arms.start.{arm}'
-            q = (np.array(self.sim.get_vector(field, 7)) if self.sim.has(field)
-                 else self.world.arms[arm].home)
+            start = spec.start.get(arm)
+            q = np.array(start, float) if start is not None else self.world.arms[arm].home
             self.set_joints(arm, q)
         hits = self.world.collisions(False, self.settings.face_band)
         if hits:
-            raise ConfigError(f'the start configuration is in collision: {"; ".join(hits)}')
+            raise ValueError(f'the start configuration is in collision: {"; ".join(hits)}')
 
     # ------------------------------------------------------------------ state (thread-safe)
     @property

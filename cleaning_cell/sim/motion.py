@@ -13,7 +13,6 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config
 from cleaning_cell.core.geometry.transforms import invert, make_transform
 from cleaning_cell.core.job.ports import CommandResult
 from cleaning_cell.core.kinematics.robots import RobotModel
@@ -64,35 +63,6 @@ class MotionSettings:
     contact_start_tolerance: float
     leave_distance: float = 0.05
     leave_deepen_tolerance: float = 0.001
-
-    @classmethod
-    def from_config(cls, sim: Config, traj: Config) -> MotionSettings:
-        return cls(
-            dt=sim.get_float('physics.dt', lo=1e-4, hi=0.05),
-            drive=sim.get_str('physics.drive', choices=('motors', 'kinematic')),
-            motor_gain=sim.get_float('physics.motor_position_gain', lo=0.01, hi=1.0),
-            realtime=sim.get_bool('physics.realtime'),
-            collision_every=sim.get_int('physics.collision_check_every', lo=1, hi=100),
-            velocity_tolerance=sim.get_float('arms.velocity_tolerance', lo=1.0, hi=2.0),
-            start_tolerance=sim.get_float('arms.start_tolerance', lo=0.0, hi=1.0),
-            ik_position_tol=sim.get_float('arms.ik_position_tol', lo=1e-7, hi=0.01),
-            ik_orientation_tol=math.radians(sim.get_float('arms.ik_orientation_tol_deg',
-                                                          lo=1e-4, hi=10.0)),
-            ik_max_iterations=sim.get_int('arms.ik_max_iterations', lo=1, hi=10000),
-            ik_damping=sim.get_float('arms.ik_damping', lo=0.0, hi=1.0),
-            face_band=sim.get_float('tool.face_band', lo=0.0, hi=0.05),
-            damage_force_limit=sim.get_float('part.damage_force_limit', lo=0.0),
-            surface_tolerance=sim.get_float('contact.surface_tolerance', lo=0.0, hi=0.1),
-            max_tilt=math.radians(sim.get_float('contact.max_tilt_deg', lo=0.0, hi=90.0)),
-            max_contact_speed=sim.get_float('contact.max_speed', lo=1e-3, hi=5.0),
-            approach_distance=traj.get_float('motion.clearance', lo=1e-3, hi=0.5),
-            approach_speed=traj.get_float('motion.approach_speed', lo=1e-3, hi=1.0),
-            free_speed_scale=sim.get_float('contact.free_speed_scale', lo=0.01, hi=1.0),
-            contact_start_tolerance=sim.get_float('contact.start_tolerance', lo=0.0, hi=0.1),
-            leave_distance=sim.get_float('arms.leave_distance', 0.05, lo=0.0, hi=1.0),
-            leave_deepen_tolerance=sim.get_float('arms.leave_deepen_tolerance', 0.001,
-                                                 lo=0.0, hi=0.05))
-
 
 # ---------------------------------------------------------------------------- inverse kinematics
 

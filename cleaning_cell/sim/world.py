@@ -13,8 +13,7 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
-from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.geometry.transforms import invert, make_transform, to_quat
+from cleaning_cell.core.geometry.transforms import invert, to_quat
 from cleaning_cell.sim.stain_texture import StainTexture
 
 ARMS = ('holder', 'cleaner')
@@ -81,27 +80,52 @@ class ToolGeometry:
         return T
 
 
-def _color(cfg: Config, field: str, default: list[float]) -> list[float]:
-    value = cfg.get(field, default)
-    if (not isinstance(value, list) or len(value) != 4
-            or not all(isinstance(v, (int, float)) and 0 <= v <= 1 for v in value)):
-        raise ConfigError(f'{cfg.source}: field {field!r}: must be 4 numbers in [0, 1], '
-                          f'got {value!r}')
-    return [float(v) for v in value]
+@dataclass(frozen=True)
+class ArmSpec:
+    """One arm of the cell as the sim builds it (cell.yaml ``robots.<arm>``; ``source`` names
+    that section in errors): URDF path, (4, 4) base pose, flange link, joint speed limits (7,)
+    deg/s, home (7,) rad, the ROS joint names' prefix."""
+
+    urdf: str
+    T_world_base: NDArray[np.float64]
+    flange_link: str
+    velocity_limits_deg_s: tuple[float, ...]
+    home: tuple[float, ...]
+    joint_prefix: str
+    source: str = ''
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What the sim's world is built of (cell.yaml and sim.yaml: ``settings.sim``): the physics
+    step (s), the table (size (3,) m, RGBA), the arms, the tool (and its RGBA), the grasp
+    (4, 4) T_flange_part, the part's paint (clean colour, darkening per layer, layer thickness
+    m) and its collision mesh's triangle budget."""
+
+    dt: float
+    table_size: tuple[float, float, float]
+    table_color: tuple[float, ...]
+    arms: dict[str, ArmSpec]
+    tool: ToolGeometry
+    tool_color: tuple[float, ...]
+    T_flange_part: NDArray[np.float64]
+    clean_color: tuple[float, float, float]
+    layer_darkening: tuple[float, float, float]
+    layer_thickness: float
+    collision_triangles: int = 1500
 
 
 class SimWorld:
     """Bodies and poses of the cell in one PyBullet DIRECT client (metres, radians).
 
     Args:
-        cell: cell.yaml (bases, tool, grasp, table).
-        sim: sim.yaml (colours, velocity limits, stain colours).
+        spec: the cell's bodies, poses and colours (:class:`WorldSpec`).
         vertices: (V, 3) part mesh in the part frame, metres.
         faces: (F, 3) triangle vertex indices (triangle index = patch id).
         thickness: (F,) initial stain thickness per triangle, metres.
     """
 
-    def __init__(self, cell: Config, sim: Config, vertices: ArrayLike, faces: ArrayLike,
+    def __init__(self, spec: WorldSpec, vertices: ArrayLike, faces: ArrayLike,
                  thickness: ArrayLike):
         self.vertices = np.array(vertices, float)
         self.faces = np.array(faces, np.int64)
@@ -109,7 +133,7 @@ class SimWorld:
             raise ValueError(f'vertices: expected (V, 3), got {self.vertices.shape}')
         if self.faces.ndim != 2 or self.faces.shape[1] != 3:
             raise ValueError(f'faces: expected (F, 3), got {self.faces.shape}')
-        self.cell, self.sim = cell, sim
+        self.spec = spec
         self._local: dict | None = None
         self.workdir = Path(tempfile.mkdtemp(prefix='cleaning_cell_sim_'))
         self.client = p.connect(p.DIRECT)
@@ -124,22 +148,20 @@ class SimWorld:
         c = self.client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0, 0, 0, physicsClientId=c)  # the iiwa compensates gravity
-        p.setTimeStep(self.sim.get_float('physics.dt', lo=1e-4, hi=0.05), physicsClientId=c)
-        size = self.cell.get_vector('world.table_size', 3)
+        p.setTimeStep(self.spec.dt, physicsClientId=c)
+        size = list(self.spec.table_size)
         self.table_size = size
         half = [size[0] / 2, size[1] / 2, size[2] / 2]
         col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
         vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c,
-                                  rgbaColor=_color(self.sim, 'table.color', [0.5] * 3 + [1]))
+                                  rgbaColor=list(self.spec.table_color))
         self.table = p.createMultiBody(0, col, vis, [0, 0, -half[2]], physicsClientId=c)
         self.arms = {name: self._load_arm(name) for name in ARMS}
         self.tool = self._load_tool()
-        self.T_flange_part = make_transform(self.cell.get_vector('grasp.xyz', 3),
-                                            self.cell.get_vector('grasp.rpy', 3))
+        self.T_flange_part = np.array(self.spec.T_flange_part, float)
         self.texture = StainTexture(
-            len(self.faces), self.sim.get_vector('part.clean_color', 3),
-            self.sim.get_vector('part.layer_darkening', 3),
-            self.sim.get_float('part.layer_thickness', lo=1e-9, hi=1e-2))
+            len(self.faces), list(self.spec.clean_color), list(self.spec.layer_darkening),
+            self.spec.layer_thickness)
         obj = self.texture.write_obj(self.workdir / 'part.obj', self.vertices, self.faces)
         vis = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), physicsClientId=c)
         col_obj = self._collision_mesh(self.workdir / 'part_collision.obj')
@@ -181,7 +203,7 @@ class SimWorld:
         tool-part contact uses the full mesh."""
         import open3d as o3d  # noqa: PLC0415
 
-        n = self.sim.get_int('part.collision_triangles', 1500, lo=50, hi=1_000_000)
+        n = self.spec.collision_triangles
         mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(self.vertices),
                                          o3d.utility.Vector3iVector(self.faces))
         if len(self.faces) > n:
@@ -193,11 +215,11 @@ class SimWorld:
         return path
 
     def _load_arm(self, name: str) -> Arm:
-        r = self.cell.section(f'robots.{name}')
-        urdf = resolve_urdf(r.get_str('urdf'))
+        r = self.spec.arms[name]
+        urdf = r.urdf
         if not os.path.isfile(urdf):
-            raise ConfigError(f'{r.source}: field urdf: file not found: {urdf}')
-        T = make_transform(r.get_vector('base_xyz', 3), r.get_vector('base_rpy', 3))
+            raise ValueError(f'{r.source}: field urdf: file not found: {urdf}')
+        T = np.asarray(r.T_world_base, float)
         pos, quat = to_quat(T)
         body = p.loadURDF(urdf, pos.tolist(), quat.tolist(), useFixedBase=True,
                           physicsClientId=self.client)
@@ -209,37 +231,32 @@ class SimWorld:
             links[info[12].decode()] = j
         missing = [n for n in URDF_JOINTS if n not in by_name]
         if missing:
-            raise ConfigError(f'{r.source}: {urdf} lacks joints {missing}')
-        flange_name = r.get_str('flange_link')
+            raise ValueError(f'{r.source}: {urdf} lacks joints {missing}')
+        flange_name = r.flange_link
         if flange_name not in links:
-            raise ConfigError(f'{r.source}: field flange_link: no link {flange_name!r} in {urdf}')
+            raise ValueError(f'{r.source}: field flange_link: no link {flange_name!r} in {urdf}')
         joints = [by_name[n][0] for n in URDF_JOINTS]
         lower = np.array([by_name[n][1] for n in URDF_JOINTS])
         upper = np.array([by_name[n][2] for n in URDF_JOINTS])
-        field = f'robots.{name}.velocity_limits_deg_s'
-        vel_deg = (self.cell.get_vector(field, 7) if self.cell.has(field)
-                   else self.sim.get_vector('arms.velocity_limits_deg_s', 7))
+        vel_deg = list(r.velocity_limits_deg_s)
         velocity = np.radians(vel_deg)
         if (velocity <= 0).any():
-            raise ConfigError(f'velocity limits must be > 0, got {vel_deg}')
-        home = np.array(r.get_vector('home', 7))
+            raise ValueError(f'velocity limits must be > 0, got {vel_deg}')
+        home = np.array(r.home, float)
         if ((home < lower) | (home > upper)).any():
-            raise ConfigError(f'{r.source}: field home: {home.tolist()} outside joint limits')
-        prefix = r.get_str('joint_prefix')
+            raise ValueError(f'{r.source}: field home: {home.tolist()} outside joint limits')
+        prefix = r.joint_prefix
         return Arm(name, body, urdf, joints, links[flange_name], T, lower, upper, velocity, home,
                    [f'{prefix}{i}' for i in range(1, 8)])
 
     def _load_tool(self) -> int:
-        t = self.cell.section('tool')
-        self.tool_geometry = ToolGeometry(t.get_float('tip_diameter', lo=1e-3, hi=0.5) / 2,
-                                          t.get_float('length', lo=1e-3, hi=1.0),
-                                          t.get_float('flange_offset', lo=0.0, hi=0.5))
+        self.tool_geometry = self.spec.tool
         g = self.tool_geometry
         c = self.client
         col = p.createCollisionShape(p.GEOM_CYLINDER, radius=g.radius, height=g.length,
                                      physicsClientId=c)
         vis = p.createVisualShape(p.GEOM_CYLINDER, radius=g.radius, length=g.length,
-                                  rgbaColor=_color(self.sim, 'tool.color', [0.3] * 3 + [1]),
+                                  rgbaColor=list(self.spec.tool_color),
                                   physicsClientId=c)
         return p.createMultiBody(0, col, vis, physicsClientId=c)
 

@@ -26,6 +26,7 @@ from cleaning_cell import conversions as cv
 from cleaning_cell.config import load_config
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import CAMERA, LATCHED
+from cleaning_cell.settings.sim import camera, sim_world
 
 ARMS = ('holder', 'cleaner')
 NAME = 'fake_camera'
@@ -43,8 +44,6 @@ class FakeCamera(Node):
                 description='empty: <ns>_A', read_only=True))
         from cleaning_cell.configured import build_part, demo_part_name  # noqa: PLC0415
         from cleaning_cell.core.geometry.parts import load_prepared  # noqa: PLC0415
-        from cleaning_cell.sim.camera import Camera  # noqa: PLC0415
-        from cleaning_cell.sim.world import SimWorld  # noqa: PLC0415
         folder = self.get_parameter('part_folder').value
         if folder:
             mesh, stain = load_prepared(folder)
@@ -52,9 +51,9 @@ class FakeCamera(Node):
             prepared = build_part(self.get_parameter('part').value or demo_part_name())
             mesh, stain = prepared.mesh, prepared.stain
         cell, sim = load_config('cell.yaml'), load_config('sim.yaml')
-        self.world = SimWorld(cell, sim, mesh.vertices, mesh.faces,
-                              np.asarray(stain, float) * sim.get_float('part.layer_thickness'))
-        self.camera = Camera.from_config(cell, sim)
+        self.world = sim_world(cell, sim, mesh.vertices, mesh.faces,
+                               np.asarray(stain, float) * sim.get_float('part.layer_thickness'))
+        self.camera = camera(cell, sim)
         self.frame_id = sim.get_str('camera.frame_id', 'camera_color_optical_frame')
         self.lock = threading.Lock()
         self.q: dict[str, np.ndarray | None] = dict.fromkeys(ARMS)

@@ -32,15 +32,15 @@ def cell_fit_problems(mesh: PartMesh, views: int = 1, cell: Config | None = None
     it presents the part), the cleaner at home. Checked with the planner's collision model
     (core/motion/collision.py), before anything moves; about 0.3-1 s.
     """
-    from cleaning_cell.core.motion.collision import CellCollision  # noqa: PLC0415
     from cleaning_cell.inprocess import observation_views  # noqa: PLC0415
+    from cleaning_cell.settings.motion import cell_collision  # noqa: PLC0415
 
     cell = cell if cell is not None else load_config('cell.yaml')
     configs = observation_views(cell)
     if not 1 <= views <= len(configs):
         raise ValueError(f'views must be in 1..{len(configs)} (cell.yaml observation.views), '
                          f'got {views}')
-    collision = CellCollision.from_config(cell, mesh.vertices, mesh.faces)
+    collision = cell_collision(cell, mesh.vertices, mesh.faces)
     q_cleaner = cell.get_vector('robots.cleaner.home', 7)
     extent = mesh.bounds[1] - mesh.bounds[0]
     size = ' x '.join(f'{e:.3f}' for e in extent)

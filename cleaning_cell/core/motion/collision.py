@@ -16,15 +16,12 @@ from __future__ import annotations
 import math
 import os
 import re
+from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
-
-from cleaning_cell.config import Config, ConfigError
-from cleaning_cell.core.geometry.transforms import make_transform
-from cleaning_cell.core.kinematics.robots import resolve_urdf
 
 ARMS = ('holder', 'cleaner')                  # q order of the combined model
 N_JOINTS = 7
@@ -59,13 +56,32 @@ CONTACT_PAIRS = frozenset({frozenset(('tool tip', 'part'))})
 CONTACT_NO_MARGIN = frozenset({frozenset(('tool shank', 'part'))})
 
 
-def _arm_geometry(cell: Config, arm: str) -> tuple[pin.Model, pin.GeometryModel, np.ndarray]:
+@dataclass(frozen=True)
+class CellGeometry:
+    """What the collision model needs of the cell (cell.yaml: ``settings.motion``): each arm's
+    URDF path and (4, 4) base pose in world, the tool (tip radius, length, flange offset, m)
+    and the table's size (3,) m (its top at z = 0)."""
+
+    urdf: dict[str, str]
+    T_world_base: dict[str, NDArray[np.float64]]
+    tool_radius: float
+    tool_length: float
+    tool_offset: float
+    table_size: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if min(self.table_size) <= 0:
+            raise ValueError(f'table size must be > 0, got {list(self.table_size)}')
+        if self.tool_length < 2 * TOOL_TIP_THICKNESS:
+            raise ValueError(f'tool length {self.tool_length} m under twice the tip thickness '
+                             f'{TOOL_TIP_THICKNESS} m')
+        missing = [a for a in ARMS if a not in self.urdf or a not in self.T_world_base]
+        if missing:
+            raise ValueError(f'no URDF or base pose for arm(s) {missing}')
+
+
+def _arm_geometry(path: str, arm: str) -> tuple[pin.Model, pin.GeometryModel]:
     """One arm's model and collision geometry (convex hulls) with names ``<arm>_lbr_iiwa_*``."""
-    r = cell.section(f'robots.{arm}')
-    try:
-        path = resolve_urdf(r.get_str('urdf'))
-    except ValueError as exc:
-        raise ConfigError(f"{r.source}: field 'urdf': {exc}") from None
     folder = os.path.dirname(path)
     with open(path, encoding='utf-8') as fh:
         xml = fh.read()
@@ -80,15 +96,14 @@ def _arm_geometry(cell: Config, arm: str) -> tuple[pin.Model, pin.GeometryModel,
             mesh.buildConvexHull(True, 'Qt')
             obj.geometry = mesh.convex
         obj.name = f'{arm} ' + obj.name.split('lbr_iiwa_', 1)[1].rsplit('_', 1)[0]
-    T = make_transform(r.get_vector('base_xyz', 3), r.get_vector('base_rpy', 3))
-    return model, geom, T
+    return model, geom
 
 
 class CellCollision:
     """Collision checks of the whole cell for a pair of arm configurations.
 
     Args:
-        cell: cell.yaml (robots, tool, world.table_size).
+        cell: the cell's arms, tool and table (:class:`CellGeometry`).
         vertices: (V, 3) part mesh in the part frame, metres.
         faces: (F, 3) triangle vertex indices.
         T_flange_part: (4, 4) the part frame in the holder's link_7 frame (the grasp).
@@ -96,7 +111,7 @@ class CellCollision:
             the part never get a margin; the shank and the part lose it in contact).
     """
 
-    def __init__(self, cell: Config, vertices: ArrayLike, faces: ArrayLike,
+    def __init__(self, cell: CellGeometry, vertices: ArrayLike, faces: ArrayLike,
                  T_flange_part: ArrayLike, margin: float = 0.0):
         V = np.ascontiguousarray(vertices, float)
         F = np.ascontiguousarray(faces, np.int64)
@@ -109,7 +124,8 @@ class CellCollision:
         self.vertices = V
         model, geom = pin.Model(), pin.GeometryModel()
         for arm in ARMS:
-            m, g, T = _arm_geometry(cell, arm)
+            m, g = _arm_geometry(cell.urdf[arm], arm)
+            T = np.asarray(cell.T_world_base[arm], float)
             model, geom = pin.appendModel(model, m, geom, g, 0, pin.SE3(T))
         self.model = model
         self.data = model.createData()
@@ -123,10 +139,9 @@ class CellCollision:
         # link_7 frame in its joint frame (identity for this URDF, kept general)
         self.joint_flange = {a: model.frames[model.getFrameId(f'{a}_lbr_iiwa_link_7')].placement
                              for a in ARMS}
-        t = cell.section('tool')
-        self.tool_radius = t.get_float('tip_diameter', lo=1e-3, hi=0.5) / 2
-        self.tool_length = t.get_float('length', lo=2 * TOOL_TIP_THICKNESS, hi=1.0)
-        self.tool_offset = t.get_float('flange_offset', lo=0.0, hi=0.5)
+        self.tool_radius = float(cell.tool_radius)
+        self.tool_length = float(cell.tool_length)
+        self.tool_offset = float(cell.tool_offset)
         self.flange_tcp = {'cleaner': pin.SE3(np.eye(3), np.array(
             [0.0, 0.0, self.tool_offset + self.tool_length])), 'holder': pin.SE3.Identity()}
         j7 = self.flange_joint['cleaner']
@@ -138,9 +153,7 @@ class CellCollision:
             place = self.joint_flange['cleaner'] * pin.SE3(np.eye(3), np.array([0.0, 0.0, z]))
             geom.addGeometryObject(pin.GeometryObject(
                 name, j7, place, coal.Cylinder(self.tool_radius, length)))
-        size = cell.get_vector('world.table_size', 3)
-        if min(size) <= 0:
-            raise ConfigError(f"{cell.source}: field 'world.table_size': must be > 0, got {size}")
+        size = list(cell.table_size)
         geom.addGeometryObject(pin.GeometryObject(
             'table', 0, pin.SE3(np.eye(3), np.array([0.0, 0.0, -size[2] / 2])),
             coal.Box(*size)))
@@ -194,16 +207,6 @@ class CellCollision:
         self.margin = margin
         self.set_grasp(T_flange_part)
         self._q = np.zeros(model.nq)
-
-    @classmethod
-    def from_config(cls, cell: Config, vertices: ArrayLike, faces: ArrayLike,
-                    T_flange_part: ArrayLike | None = None, margin: float = 0.0
-                    ) -> CellCollision:
-        """The cell of cell.yaml with the part mesh; the grasp defaults to ``grasp.xyz/rpy``."""
-        if T_flange_part is None:
-            T_flange_part = make_transform(cell.get_vector('grasp.xyz', 3),
-                                           cell.get_vector('grasp.rpy', 3))
-        return cls(cell, vertices, faces, T_flange_part, margin)
 
     # ------------------------------------------------------------------ settings
     @property

@@ -16,7 +16,6 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.motion.collision import ARMS, CellCollision
 from cleaning_cell.core.motion.timing import time_parameterise
 
@@ -52,45 +51,6 @@ class FreeMotionSettings:
     joint_margin: float = math.radians(5.0)
     velocity_limits: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     acceleration_limits: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-
-    @classmethod
-    def from_config(cls, cell: Config) -> FreeMotionSettings:
-        """Read and validate ``motion_planning`` and ``robots.<arm>.velocity_limits_deg_s`` /
-        ``acceleration_limits_deg_s2``.
-
-        Raises:
-            ConfigError: a field is missing or out of range (names file, field, value).
-        """
-        mp = 'motion_planning'
-        if not cell.has(mp):
-            raise ConfigError(f'{cell.source}: field {mp!r}: missing')
-        vel, acc = {}, {}
-        for arm in ARMS:
-            for name, out, hi in (('velocity_limits_deg_s', vel, 400.0),
-                                  ('acceleration_limits_deg_s2', acc, 10000.0)):
-                f = f'robots.{arm}.{name}'
-                v = np.array(cell.get_vector(f, 7))
-                if (v <= 0).any() or (v > hi).any():
-                    raise ConfigError(f'{cell.source}: field {f!r}: value {v.tolist()} must be '
-                                      f'in (0, {hi}]')
-                out[arm] = np.radians(v)
-        if cell.has(f'{mp}.joint_margin_deg'):
-            margin = cell.get_float(f'{mp}.joint_margin_deg', lo=0.0, hi=30.0)
-        else:
-            margin = cell.get_float('reachability.joint_margin_deg', 5.0, lo=0.0, hi=30.0)
-        return cls(
-            planner=cell.get_str(f'{mp}.planner', 'RRTConnect', choices=PLANNERS),
-            time_limit=cell.get_float(f'{mp}.time_limit', 2.0, lo=0.01, hi=600.0),
-            simplify=cell.get_bool(f'{mp}.simplify', True),
-            seed=cell.get_int(f'{mp}.seed', 11, lo=1, hi=2 ** 31 - 1),
-            max_step=cell.get_float(f'{mp}.max_step', 0.01, lo=1e-4, hi=0.01),
-            collision_margin=cell.get_float(f'{mp}.collision_margin', 0.005, lo=0.0, hi=0.1),
-            velocity_scale=cell.get_float(f'{mp}.velocity_scale', 0.5, lo=0.01, hi=1.0),
-            acceleration_scale=cell.get_float(f'{mp}.acceleration_scale', 1.0, lo=0.01,
-                                              hi=1.0),
-            sample_dt=cell.get_float(f'{mp}.sample_dt', 0.04, lo=0.001, hi=0.5),
-            joint_margin=math.radians(margin),
-            velocity_limits=vel, acceleration_limits=acc)
 
     def limits(self, arm: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(7,) scaled velocity (rad/s) and acceleration (rad/s^2) limits of an arm."""
@@ -130,7 +90,7 @@ class FreeMotionPlanner:
 
     Args:
         collision: the cell's collision model (its grasp is the one used).
-        settings: :class:`FreeMotionSettings` (``FreeMotionSettings.from_config(cell)``).
+        settings: :class:`FreeMotionSettings` (``settings.motion.free_motion_settings(cell)``).
     """
 
     def __init__(self, collision: CellCollision, settings: FreeMotionSettings):
@@ -138,10 +98,6 @@ class FreeMotionPlanner:
             raise ValueError(f'unknown planner {settings.planner!r}; known: {PLANNERS}')
         self.collision = collision
         self.settings = settings
-
-    @classmethod
-    def from_config(cls, cell: Config, collision: CellCollision) -> FreeMotionPlanner:
-        return cls(collision, FreeMotionSettings.from_config(cell))
 
     # ------------------------------------------------------------------ public
     def plan(self, arm: str, q_from: ArrayLike, q_to: ArrayLike, q_other: ArrayLike,
