@@ -111,13 +111,15 @@ class InProcessCell:
         )
         from cleaning_cell.core.paths.pass_planner import PassPlanner  # noqa: PLC0415
         from cleaning_cell.core.setups.candidate_executor import make_executor  # noqa: PLC0415
-        from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
         from cleaning_cell.settings.paths import (  # noqa: PLC0415
             arm_velocity_limits,
             process_from_config,
         )
         from cleaning_cell.settings.perception import stain_observer  # noqa: PLC0415
-        from cleaning_cell.settings.setups import setup_planner  # noqa: PLC0415
+        from cleaning_cell.settings.setups import (
+            executor_settings_from_config,  # noqa: PLC0415
+            setup_planner,  # noqa: PLC0415
+        )
 
         self.cell_cfg = cell if cell is not None else load_config('cell.yaml')
         self.mesh, self.sim = mesh, sim

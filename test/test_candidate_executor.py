@@ -29,7 +29,7 @@ from cleaning_cell.core.setups.setup_planning import (
 )
 from cleaning_cell.core.setups.setup_sampling import CountingReach, fine_uniform, hierarchical
 from cleaning_cell.core.setups.setup_space import default_space
-from cleaning_cell.executor_config import executor_settings_from_config
+from cleaning_cell.settings.setups import executor_settings_from_config
 
 COST = CostModel(setup_time=30.0, tool_width=0.032, tool_speed=0.02, reposition_time=10.0)
 STEPS = (0.1, 0.1, math.radians(30.0))      # descent steps: short descents, a quick test

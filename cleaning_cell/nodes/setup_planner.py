@@ -49,12 +49,12 @@ from cleaning_cell.core.setups.setup_planning import (
     SetupPlanner,
     make_contact_check,
 )
-from cleaning_cell.executor_config import executor_settings_from_config
 from cleaning_cell.nodes.node_main import run_node
 from cleaning_cell.qos import COMMAND, LATCHED
 from cleaning_cell.settings.paths import process_from_config
 from cleaning_cell.settings.setups import (
     cost_model_from_config,
+    executor_settings_from_config,
     settings_from_config,
     setup_planner,
     setup_space_from_config,
@@ -86,28 +86,36 @@ RANGES = {
     'executor.min_unit': ('fewest setups per work unit', 1, 1_000_000),
     'executor.unit_size': ('setups per work unit; 0 = auto', 0, 1_000_000),
 }
-TEXT = {
-    'space.axes': 'setup axes: x, y, z (m), alpha, beta, gamma (rad, about z, y, x)',
-    'space.lo': 'lower bound per axis', 'space.hi': 'upper bound per axis',
-    'space.periodic': 'axis wraps (angles)', 'space.region_xyz': 'm, region corner in world',
-    'space.region_rpy': 'rad, region orientation', 'space.rest_xyz': 'm, part frame offset',
-    'space.rest_rpy': 'rad, part frame rotation',
-    'sampling.method': 'fine_uniform | hierarchical | random',
-    'sampling.coarse_counts': 'first hierarchical grid, points per axis',
-    'sampling.refine_order': 'axes refined in turn',
-    'sampling.keep': 'refined (descent end points, the paper) | visited (every setup evaluated)',
-    'sampling.descent': 'none | C_XY | CA_XY | C_XY_A | CA_XY_A | C_XYA | CA_XYA (Table I)',
-    'search.solver': 'auto | milp | branch_and_bound',
-    'search.guiding': 'sort branches by cleaning rate', 'search.pruning': 'lower-bound pruning',
-    'search.forced_move': 'take the only setup of a patch', 'search.bound': 'paper | strong',
-    'search.branching': 'all | element', 'search.confirm': 'none | exact (numerical IK)',
-    'holder.check': 'setups must be reachable by the holding arm (pose IK through the grasp)',
+_SECTION_TEXT = {
+    'space': {
+        'axes': 'setup axes: x, y, z (m), alpha, beta, gamma (rad, about z, y, x)',
+        'lo': 'lower bound per axis', 'hi': 'upper bound per axis',
+        'periodic': 'axis wraps (angles)', 'region_xyz': 'm, region corner in world',
+        'region_rpy': 'rad, region orientation', 'rest_xyz': 'm, part frame offset',
+        'rest_rpy': 'rad, part frame rotation'},
+    'sampling': {
+        'method': 'fine_uniform | hierarchical | random',
+        'coarse_counts': 'first hierarchical grid, points per axis',
+        'refine_order': 'axes refined in turn',
+        'keep': 'refined (descent end points, the paper) | visited (every setup evaluated)',
+        'descent': 'none | C_XY | CA_XY | C_XY_A | CA_XY_A | C_XYA | CA_XYA (Table I)'},
+    'search': {
+        'solver': 'auto | milp | branch_and_bound',
+        'guiding': 'sort branches by cleaning rate', 'pruning': 'lower-bound pruning',
+        'forced_move': 'take the only setup of a patch', 'bound': 'paper | strong',
+        'branching': 'all | element', 'confirm': 'none | exact (numerical IK)'},
+    'holder': {
+        'check': 'setups must be reachable by the holding arm (pose IK through the grasp)'},
+    'executor': {
+        'kind': 'where candidate setups are evaluated: serial | processes | dask',
+        'scheduler': "dask scheduler address (tcp://host:8786); '' = a LocalCluster"},
+}
+TEXT = {f'{section}.{key}': text for section, texts in _SECTION_TEXT.items()
+        for key, text in texts.items()} | {
     'part': 'parts.yaml part the stain map refers to (default: its demo_part)',
     'part_folder': 'a prepared part folder (tools.prepare_part): its mesh.ply',
     'mesh_file': 'a part mesh file (triangle index = patch id)',
     'plan_on_stain': 'plan whenever a new stain map arrives',
-    'executor.kind': 'where candidate setups are evaluated: serial | processes | dask',
-    'executor.scheduler': "dask scheduler address (tcp://host:8786); '' = a LocalCluster",
 }
 PALETTE = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5),

@@ -1,12 +1,14 @@
 """The config layer of core/setups: planner.yaml (``setup_planner.ros__parameters``: space,
 sampling, search, cost, holder) and cell.yaml -> SetupSpace, PlannerSettings, CostModel and a
-configured SetupPlanner."""
+configured SetupPlanner; the ``executor`` section (where candidate setups are evaluated) ->
+ExecutorSettings."""
 from __future__ import annotations
 
 import math
 
 from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.transforms import make_transform
+from cleaning_cell.core.setups.candidate_executor import EXECUTORS, ExecutorSettings
 from cleaning_cell.core.setups.cost_model import CostModel
 from cleaning_cell.core.setups.setup_planning import (
     BOUNDS,
@@ -148,3 +150,27 @@ def setup_planner(planner: Config, cell: Config, tool_speed: float,
         holder_ok = make_holder_check(holder, grasp,
                                       planner.get_int('holder.ik_seeds', 4, lo=0, hi=100))
     return SetupPlanner(space, cost, settings, fast, cleaner.T_world_base, exact, holder_ok)
+
+
+def executor_settings_from_config(cfg: Config) -> ExecutorSettings:
+    """ExecutorSettings from ``executor.*`` of the planner config (defaults: serial).
+
+    Raises:
+        ConfigError: a field is of the wrong type or out of range (names it).
+    """
+    base = ExecutorSettings()
+    kind = cfg.get_str('executor.kind', base.kind, choices=EXECUTORS)
+    scheduler = cfg.get_str('executor.scheduler', base.scheduler)
+    if scheduler and kind != 'dask':
+        raise ConfigError(f'{cfg.source}: field \'executor.scheduler\': {scheduler!r} is only '
+                          f'used with executor.kind dask, not {kind!r}')
+    if scheduler and '://' not in scheduler:
+        raise ConfigError(f'{cfg.source}: field \'executor.scheduler\': {scheduler!r} is not '
+                          'an address like tcp://host:8786')
+    return ExecutorSettings(
+        kind=kind,
+        workers=cfg.get_int('executor.workers', base.workers, lo=0, hi=4096),
+        scheduler=scheduler,
+        min_unit=cfg.get_int('executor.min_unit', base.min_unit, lo=1, hi=1_000_000),
+        unit_size=cfg.get_int('executor.unit_size', base.unit_size, lo=0, hi=1_000_000),
+    )

@@ -24,6 +24,8 @@ import time
 
 import yaml
 
+from cleaning_cell.tools.free_domain import others_seen
+
 WAIT_DEFAULT = 3.0
 
 
@@ -65,13 +67,7 @@ class Inspector:
 
     def others_seen(self) -> bool:
         """Whether any node but this one has been discovered (by name or by an endpoint)."""
-        me = self.node.get_fully_qualified_name()
-        if any(f'{ns.rstrip("/")}/{name}' != me
-               for name, ns in self.node.get_node_names_and_namespaces()):
-            return True
-        return any(_endpoint(i) != me
-                   for topic, _types in self.node.get_topic_names_and_types()
-                   for i in self.node.get_publishers_info_by_topic(topic))
+        return others_seen(self.node)
 
     def settle(self, what=lambda n: n.get_topic_names_and_types()) -> None:
         """Spin until ``what(node)`` stops changing (1 s, and at least 2 s from the start) with

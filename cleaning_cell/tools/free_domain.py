@@ -17,6 +17,18 @@ import sys
 import time
 
 
+def others_seen(node) -> bool:
+    """Whether the graph shows any node but ``node`` (by name, or by a publisher's endpoint):
+    the one test of "someone else is here" (free_domain, cell_inspect)."""
+    me = node.get_fully_qualified_name()
+    if any(f'{ns.rstrip("/")}/{name}' != me
+           for name, ns in node.get_node_names_and_namespaces()):
+        return True
+    return any(f'{i.node_namespace.rstrip("/")}/{i.node_name}' != me
+               for topic, _types in node.get_topic_names_and_types()
+               for i in node.get_publishers_info_by_topic(topic))
+
+
 def domain_is_free(domain: int, wait: float) -> bool:
     """True when no node of another process is discovered on ``domain`` within ``wait`` s."""
     import rclpy  # noqa: PLC0415
@@ -26,13 +38,9 @@ def domain_is_free(domain: int, wait: float) -> bool:
     try:
         node = rclpy.create_node('free_domain_probe', context=ctx,
                                  enable_rosout=False, start_parameter_services=False)
-        me = node.get_fully_qualified_name()
         end = time.monotonic() + wait
         while time.monotonic() < end:
-            names = {f'{ns.rstrip("/")}/{n}' for n, ns in node.get_node_names_and_namespaces()}
-            if names - {me} or any(node.get_publishers_info_by_topic(t)
-                                   for t, _ in node.get_topic_names_and_types()
-                                   if t not in ('/rosout', '/parameter_events')):
+            if others_seen(node):
                 return False
             time.sleep(0.05)
         return True

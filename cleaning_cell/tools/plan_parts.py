@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         entries = catalogue(a.parts, a.folder, a.list)
         planner_cfg = planner_config(a.config, sets)
         from cleaning_cell.core.setups.setup_planning import part_from_stain  # noqa: PLC0415
-        from cleaning_cell.executor_config import executor_settings_from_config  # noqa: PLC0415
+        from cleaning_cell.settings.setups import executor_settings_from_config  # noqa: PLC0415
 
         exec_settings = executor_settings_from_config(planner_cfg)
         cell = load_config('cell.yaml')

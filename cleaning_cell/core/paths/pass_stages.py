@@ -42,6 +42,16 @@ class PassDraft:
     notes: list[str] = field(default_factory=list)
     motions: list = field(default_factory=list)
 
+    def add_touch_up(self, more: list, failed: list[NDArray[np.float64]], label: str,
+                     n_uncovered: int) -> None:
+        """Add a touch-up's contacts ``more`` with a note (``label``: 'touch-up (cross):
+        {n} segment(s)', 'touch-up: {n} dab(s)') and the points it could not execute."""
+        if more:
+            self.contacts += more
+            self.notes.append(f'{label.format(n=len(more))} over {n_uncovered} uncovered '
+                              'patches')
+        self.failed += failed
+
 
 class PassStage(Protocol):
     """One step of planning a pass."""
@@ -89,11 +99,8 @@ class TouchUpStage:
             more, failed2 = planner._contact_motions(
                 cov.uncovered_ids, draft.T_wp, draft.contacts[-1].q[-1],
                 replace(s.raster, direction=direction))
-            if more:
-                draft.contacts += more
-                draft.notes.append(f'touch-up ({direction}): {len(more)} segment(s) over '
-                                   f'{cov.uncovered_ids.size} uncovered patches')
-            draft.failed += failed2
+            draft.add_touch_up(more, failed2, f'touch-up ({direction}): {{n}} segment(s)',
+                               cov.uncovered_ids.size)
 
 
 class DabStage:
@@ -107,11 +114,7 @@ class DabStage:
         if cov.uncovered_ids.size:
             more, failed2 = planner._dab_motions(cov.uncovered_ids, draft.T_wp,
                                                  draft.contacts[-1].q[-1])
-            if more:
-                draft.contacts += more
-                draft.notes.append(f'touch-up: {len(more)} dab(s) over '
-                                   f'{cov.uncovered_ids.size} uncovered patches')
-            draft.failed += failed2
+            draft.add_touch_up(more, failed2, 'touch-up: {n} dab(s)', cov.uncovered_ids.size)
 
 
 class RepositionStage:
