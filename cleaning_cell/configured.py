@@ -1,8 +1,9 @@
 """The config layer's factories: core and sim objects built from the cell's files in config/.
 
-``core/`` and ``sim/`` read no file (test_no_file_reads checks): they take values, dataclasses
-and :class:`~cleaning_cell.config.Config` mappings. The entry points (nodes, tools, the job,
-benches) and the tests build them here, from ``cell.yaml``, ``trajectory.yaml``,
+``core/`` and ``sim/`` read no file and parse no configuration (test_no_file_reads,
+test_layers): they take values and dataclasses, which the parsers of
+:mod:`cleaning_cell.settings` make from config mappings. The entry points (nodes, tools, the
+job, benches) and the tests build them here, from ``cell.yaml``, ``trajectory.yaml``,
 ``process.yaml``, ``parts.yaml``, ``planner.yaml`` and ``sim.yaml`` (or the files named)::
 
     planner = configured.pass_planner(mesh)        # cleaner, settings, process, grasp

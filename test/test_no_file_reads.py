@@ -1,7 +1,7 @@
-"""Configuration at the edge: ``core/`` and ``sim/`` read no configuration file. They take values,
-dataclasses and :class:`~cleaning_cell.config.Config` mappings; only the config layer
-(``cleaning_cell/config.py``, ``cleaning_cell/configured.py``) and the entry points (nodes, tools,
-the job, benches) load ``config/*.yaml``.
+"""Configuration at the edge: ``core/`` and ``sim/`` read no configuration file. They take values
+and dataclasses (they import no config layer either: test_layers); only the config layer
+(``cleaning_cell/config.py``, ``cleaning_cell/settings/``, ``cleaning_cell/configured.py``) and
+the entry points (nodes, tools, the job, benches) load and parse ``config/*.yaml``.
 
 Every module under core/ and sim/ is parsed (ast, not imported). Forbidden anywhere in it:
 ``load_config`` / ``config_dir`` (imported or called) and YAML loading (``yaml.load``,
