@@ -118,7 +118,11 @@ parts:
     # (cleaning_cell/core/params/experiment.py); the sim re-applies this stain between
     # experiments (sim_driver's sim/repaint). One blob over most of the coupon: 2 paint layers
     # at its core, 1 towards its rim, so a stroke's C_p grades with the removal depth.
+    # Two locating bosses (6 mm high, radius 8 mm) off the stroke's strip pin the coupon's pose
+    # along y: without them the shallow saddle slides along y under ICP (2.6-16 mm seen), the
+    # stroke, placed from the observed pose, misses part of its region and C_p is biased.
     generator: saddle_panel
-    params: {size: [0.2, 0.15], rise: 0.015, sag: 0.012, skew: 0.3}
+    params: {size: [0.2, 0.15], rise: 0.015, sag: 0.012, skew: 0.3,
+             bosses: [[-0.05, 0.05, 0.006, 0.008], [0.05, -0.05, 0.006, 0.008]]}
     max_face_area: 1.0e-5
     stain: {n_faces: 1400, n_blobs: 1, max_passes: 2, seed: 5}

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -432,13 +432,18 @@ SURFACES['demo_bowl_shell'] = demo_bowl_shell
 
 def saddle_panel(size: tuple[float, float] = (0.36, 0.27), rise: float = 0.03,
                  sag: float = 0.025, skew: float = 0.2,
+                 bosses: Sequence[Sequence[float]] = (),
                  max_face_area: float = DEMO_MAX_FACE_AREA,
                  name: str = 'saddle_panel') -> PartMesh:
     """A shallow saddle-shaped panel that fits between the arms, cleaned on its upper side.
 
     z = rise X^2 (1 + skew X) - sag Y^2, X = 2 x / Lx, Y = 2 y / Ly in [-1, 1], (Lx, Ly) =
     ``size``: the ends at x = +-Lx/2 curl up (the +x end higher, by ``skew``: no rigid symmetry,
-    so ICP recovers the full pose), the sides at y = +-Ly/2 curl down. Part frame origin at the
+    so ICP recovers the full pose), the sides at y = +-Ly/2 curl down. ``bosses``: locating
+    features [x, y, height, radius] (m) added as smooth bumps h exp(-r^2 / (2 radius^2)): a
+    shallow saddle alone is nearly invariant to a slide along y combined with a roll about x
+    (its y section is close to a circular arc), which point-to-plane ICP cannot see; a boss
+    off the centre line pins that slide (the test coupon has two). Part frame origin at the
     saddle point (panel centre, where the holding arm grips it from below), z up; normals +z.
     Meshed on a uniform grid (each cell cut along its shorter diagonal, faces of about 0.92 x
     ``max_face_area``), then subdivided onto the surface until every face is at most
@@ -449,10 +454,22 @@ def saddle_panel(size: tuple[float, float] = (0.36, 0.27), rise: float = 0.03,
                     max_face_area=max_face_area)
     if not 0.0 <= skew <= 0.5:
         raise ValueError(f'{name}: skew must be in [0, 0.5], got {skew!r}')
+    boss = []
+    for k, b in enumerate(bosses or ()):
+        if (not isinstance(b, (list, tuple)) or len(b) != 4
+                or not all(isinstance(v, (int, float)) and np.isfinite(v) for v in b)
+                or b[3] <= 0 or abs(b[2]) > 0.05 or abs(b[0]) > 0.5 * lx
+                or abs(b[1]) > 0.5 * ly):
+            raise ValueError(f'{name}: bosses[{k}] must be [x, y, height, radius] inside the '
+                             f'panel, |height| <= 0.05 m, radius > 0; got {b!r}')
+        boss.append(tuple(float(v) for v in b))
 
     def z(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         X, Y = 2.0 * x / lx, 2.0 * y / ly
-        return rise * X * X * (1.0 + skew * X) - sag * Y * Y
+        out = rise * X * X * (1.0 + skew * X) - sag * Y * Y
+        for bx, by, h, r in boss:
+            out = out + h * np.exp(-((x - bx) ** 2 + (y - by) ** 2) / (2.0 * r * r))
+        return out
 
     return _grid_height_field(z, lx, ly, max_face_area, name)
 
