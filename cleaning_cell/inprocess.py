@@ -108,7 +108,8 @@ class InProcessCell:
         mesh: the prepared part mesh; sim: the SimCell holding it; cell: cell.yaml.
     """
 
-    def __init__(self, mesh, sim, cell: Config | None = None):
+    def __init__(self, mesh, sim, cell: Config | None = None,
+                 process_file: str = 'process.yaml'):
         from cleaning_cell.configured import (  # noqa: PLC0415
             grasp_from_config,
             load_robot,  # noqa: PLC0415
@@ -127,7 +128,8 @@ class InProcessCell:
         self.holder = load_robot('holder', self.cell_cfg)
         self.observer = StainObserver.from_config(mesh, load_config('perception.yaml'),
                                                   self.cell_cfg)
-        self.process = process_from_config(load_config('process.yaml'))
+        self.process_file = process_file
+        self.process = process_from_config(load_config(process_file))
         planner_cfg = load_config('planner.yaml').section('setup_planner.ros__parameters')
         self.planner = SetupPlanner.from_config(planner_cfg, self.cell_cfg, self.process.speed)
         self.planner.executor = make_executor(executor_settings_from_config(planner_cfg))
@@ -199,12 +201,32 @@ class InProcessCell:
         """T_world_part from the holder's joint positions x the observed grasp."""
         return self.holder.fk_world(self.sim.joint_positions('holder')) @ self.grasp
 
-    def run_pass(self, setup_index: int, pass_number: int, request_id: str = '') -> dict:
+    def pass_region(self, setup_index: int, pass_number: int) -> NDArray[np.int64]:
+        """Triangle ids pass ``pass_number`` of setup ``setup_index`` of the current plan
+        targets."""
         from cleaning_cell.core.paths.pass_sets import patches_for_pass  # noqa: PLC0415
 
         plan, part = self.plan_result, self.planner.part
         mine = plan.assignment == setup_index
-        ids = patches_for_pass(part.patch_ids[mine], part.passes[mine], pass_number)
+        return patches_for_pass(part.patch_ids[mine], part.passes[mine], pass_number)
+
+    def stain_map(self) -> tuple[dict[int, int], dict[int, float]]:
+        """({triangle id: passes seen > 0}, {triangle id: area m^2}) of the last observation."""
+        obs = getattr(self, 'last_observation', None)
+        passes = np.zeros(self.mesh.n_faces, np.int64) if obs is None else obs.passes
+        ids = np.flatnonzero(np.asarray(passes) > 0)
+        return ({int(i): int(passes[i]) for i in ids},
+                {int(i): float(a) for i, a in enumerate(self.mesh.face_areas)})
+
+    def run_pass(self, setup_index: int, pass_number: int, request_id: str = '',
+                 process: dict | None = None) -> dict:
+        """``process``: this pass's process parameters (the job's adjustment), else the
+        cell's process file's."""
+        from cleaning_cell.core.paths.oscillation import ProcessParameters  # noqa: PLC0415
+
+        proc = self.process if process is None else ProcessParameters(**process)
+        self.passes_planner.process = proc
+        ids = self.pass_region(setup_index, pass_number)
         self.passes_planner.contact_valid = contact_check(
             self.motions, self.sim.joint_positions('holder'))
         pp = self.passes_planner.plan_pass(self.part_pose_now(), ids, pass_number, setup_index,
@@ -212,7 +234,7 @@ class InProcessCell:
                                            holder=None)
         if pp.unreachable_ids.size:     # the next plan gives them to another setup
             self.planner.refute(setup_index, pp.unreachable_ids)
-        out = self.executor.run(pp, self.process)
+        out = self.executor.run(pp, proc)
         d = out.as_dict()
         d.update(n_targets=int(pp.target_ids.size), coverage=float(pp.coverage.coverage),
                  segments=pp.n_segments, planning_time=pp.planning_time)

@@ -26,8 +26,12 @@ class Log:
 
 
 def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float = 0.0,
-        time_budget: float = 0.0, resume: bool = False) -> tuple[dict, dict]:
-    """Run the job in-process; returns (final job state, summary)."""
+        time_budget: float = 0.0, resume: bool = False, process_file: str = 'process.yaml',
+        band_sigma: float | None = None) -> tuple[dict, dict]:
+    """Run the job in-process; returns (final job state, summary). ``process_file``: the
+    process parameters (a learned file's campaign turns the adjustment of §X on; its band
+    mean +- ``band_sigma`` sigma, default the file's)."""
+    from cleaning_cell.core.params.adjust import adjuster_from_config  # noqa: PLC0415
     from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings, JobStore  # noqa
     from cleaning_cell.inprocess import InProcessCell, part_views  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
@@ -43,14 +47,17 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
     sim = SimCell.from_passes(mesh.vertices, mesh.faces, prepared.stain, cell_cfg,
                               load_config('sim.yaml'), load_config('trajectory.yaml'))
     try:
-        cell = InProcessCell(mesh, sim, cell_cfg)
+        cell = InProcessCell(mesh, sim, cell_cfg, process_file)
+        adjuster, note = adjuster_from_config(load_config(process_file), band_sigma)
+        log(f'process parameters from {process_file}; adjustment {note}')
         store = JobStore(out / 'job')
         if not resume and store.path.exists():
             store.path.unlink()
         settings = JobSettings(name, rounds, stop_area_cm2 * 1e-4, time_budget,
-                               part_views(name, cell_cfg), 'process.yaml',
+                               part_views(name, cell_cfg), process_file,
                                cell.process.as_dict())
-        seq = JobSequencer(cell, settings, store, evaluate=cell.evaluate, log=log)
+        seq = JobSequencer(cell, settings, store, evaluate=cell.evaluate, log=log,
+                           adjuster=adjuster, adjustment_note=note)
         state = seq.run()
         summary = write_report(out, state, name, time.perf_counter() - log.t0, cell.images,
                                log.lines, {'sim_time_s': sim.time, 'mode': 'in-process'})
@@ -70,13 +77,20 @@ def main(argv: list[str] | None = None) -> int:
                     help='cm^2: stop when perception sees at most this much stain (default 0)')
     ap.add_argument('--time-budget', type=float, default=0.0,
                     help='s: start no pass after this (default 0 = none)')
+    ap.add_argument('--process-file', default='process.yaml',
+                    help='process parameters (e.g. learn_parameters\' learned_process.yaml: '
+                         'its campaign turns the adjustment during the job on)')
+    ap.add_argument('--band-sigma', type=float, default=None,
+                    help='adjustment band: observed C_p outside the prediction\'s mean +- this '
+                         'many sigma re-selects (default the file\'s, 2)')
     args = ap.parse_args(argv)
     if args.rounds < 0:
         ap.error('--rounds must be >= 0')
     log = Log()
     try:
         state, summary = run(args.part, Path(args.out), args.rounds, log, args.stop_area,
-                             args.time_budget)
+                             args.time_budget, process_file=args.process_file,
+                             band_sigma=args.band_sigma)
     except (ConfigError, ValueError) as exc:
         print(f'cleaning_cell.job: error: {exc}', file=sys.stderr)
         return 2

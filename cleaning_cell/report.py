@@ -101,6 +101,44 @@ def _process_lines(settings: dict) -> list[str]:
                                for v in proc.values()) + ' |', ''])
 
 
+def _adjustment_lines(state: dict) -> list[str]:
+    """The report's "Adjustment during the job" section (§X): on or off and why, every check
+    of a pass against the GP's prediction, and each change of the parameters."""
+    adj = state.get('adjustment')
+    if not adj:
+        return []
+    md = ['## Adjustment during the job (§X)', '', f'Adjustment {adj.get("note", "")}.', '']
+    st = adj.get('state') or {}
+    checks, changes = st.get('checks', []), st.get('changes', [])
+    if not adj.get('active'):
+        return md
+    md += [f'{len(checks)} passes checked, {len(changes)} changes of the parameters.', '']
+    if checks:
+        md += ['| pass | observed C_p | predicted mean ± σ | band | outcome |', '|---|---|---|---|---|']
+        for c in checks:
+            if c.get('changed'):
+                what = 'outside: re-selected'
+            elif 'note' in c:
+                what = c['note']
+            else:
+                what = 'inside: kept' if c.get('inside') else 'outside (adjustment disabled)'
+
+            md.append(f'| {c["pass"]} | {c["observed_c_p"]:.3f} | {c["predicted_mean"]:.3f} ± '
+                      f'{c["predicted_std"]:.3f} | ± {c["band_sigma"]:g} σ | {what} |')
+        md.append('')
+    if changes:
+        md += ['| pass | observed C_p | predicted mean ± σ | old -> new parameters | new '
+               'prediction |', '|---|---|---|---|---|']
+        for c in changes:
+            old = ', '.join(f'{n} {v:.4g}' for n, v in c['old'].items())
+            new = ', '.join(f'{n} {v:.4g}' for n, v in c['new'].items())
+            md.append(f'| {c["pass"]} | {c["observed_c_p"]:.3f} | {c["predicted_mean"]:.3f} ± '
+                      f'{c["predicted_std"]:.3f} | {old} -> {new} | '
+                      f'{c["new_predicted_mean"]:.3f} ± {c["new_predicted_std"]:.3f} |')
+        md.append('')
+    return md
+
+
 def write_report(out: str | Path, state: dict, part: str, wall_time: float,
                  images: list | None = None, lines: list[str] | None = None,
                  extra: dict | None = None) -> dict:
@@ -127,6 +165,7 @@ def write_report(out: str | Path, state: dict, part: str, wall_time: float,
           '', '"Truth" counts triangles with at least half a paint layer left (what one more '
           'pass is for); "seen" is what perception estimated from the camera alone.', '',
           *_process_lines(state.get('settings', {})),
+          *_adjustment_lines(state),
           '## Observations', '',
           '| # | round | stained seen | area seen cm² | area truth cm² | paint left | C_p | '
           'pose error mm / deg |', '|' + '---|' * 8]

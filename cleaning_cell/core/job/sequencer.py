@@ -92,6 +92,9 @@ class JobCell(Protocol):
 
     # optional: wait_driver(self) -> bool: block until the driver is back after its loss
     # (False: it did not come back in time); a cell without it is taken as always back
+    # with a JobSequencer ``adjuster`` (§X, core/params/adjust.py) the cell also needs:
+    # run_pass(..., process=dict) (this pass's process parameters), stain_map() -> ({id:
+    # passes > 0}, {id: area m^2}) of the last observation, pass_region(setup, pass) -> ids
 
 
 @dataclass
@@ -174,6 +177,8 @@ class JobSequencer:
     on_status: Callable[[dict], None] | None = None
     evaluate: Callable[[], dict] | None = None
     log: Callable[[str], None] = print
+    adjuster: object | None = None
+    adjustment_note: str = ''
     state: dict = field(default_factory=dict)
     _t0: float = 0.0
     _elapsed0: float = 0.0
@@ -195,6 +200,13 @@ class JobSequencer:
                 self.state['resume_observe'] = True
         else:
             self.state = new_state(self.settings)
+        if self.adjuster is not None:
+            self.adjuster.restore(self.state.get('adjustment', {}).get('state'))
+        self.state['adjustment'] = {
+            'active': self.adjuster is not None,
+            'note': self.adjustment_note or ('off: no learned campaign given'
+                                             if self.adjuster is None else ''),
+            'state': self.adjuster.state() if self.adjuster is not None else None}
         self._t0, self._elapsed0 = time.monotonic(), float(self.state['elapsed_s'])
         self._save()
         while not self.state['finished']:
@@ -311,9 +323,19 @@ class JobSequencer:
                 st['executed_setups'].append(k)
                 self._save()
             self._status('cleaning', k, i)
-            out = self._retried(lambda r, k=k, i=i: self.cell.run_pass(k, i, r),
-                                f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}',
-                                f'setup {k + 1} pass {i}', 'cleaning', k, i)
+            if self.adjuster is None:
+                out = self._retried(lambda r, k=k, i=i: self.cell.run_pass(k, i, r),
+                                    f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}',
+                                    f'setup {k + 1} pass {i}', 'cleaning', k, i)
+            else:
+                process = self.adjuster.process().as_dict()
+                before = self.cell.stain_map()
+                out = self._retried(
+                    lambda r, k=k, i=i, p=process: self.cell.run_pass(k, i, r, process=p),
+                    f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}', f'setup {k + 1} pass {i}',
+                    'cleaning', k, i)
+                if out is not None:
+                    out = dict(out, process=process)
             if out is None:
                 return
             out = dict(out, round=st['round'], elapsed_s=self._elapsed())
@@ -326,9 +348,54 @@ class JobSequencer:
             if out.get('outcome') == 'aborted' and 'cancel' in str(out.get('reason', '')):
                 self._finish(f'aborted: {out.get("reason")}', ok=False)
                 return
+            if self.adjuster is not None and out.get('outcome') in ('succeeded', 'partial'):
+                if not self._check_pass(k, i, out, before):
+                    return
         st['round'] += 1
         st['phase'] = 'observe'
         self._save()
+
+    def _check_pass(self, k: int, i: int, out: dict, before) -> bool:
+        """§X: observe after the pass, its C_p over the pass's region against the GP's
+        prediction; outside the band the adjuster re-selects the next pass's parameters. The
+        holder then presents the setup again. False: the job finished (a step failed)."""
+        from cleaning_cell.core.params.adjust import pass_c_p  # noqa: PLC0415
+
+        st = self.state
+        label = f'round {st["round"]} setup {k + 1} pass {i}'
+        self._status('checking the pass', k, i)
+        got = self._retried(lambda r: {'commands': self.cell.park(r, 0)},
+                            f'{st["job_id"]}-r{st["round"]}-s{k}-p{i}-check',
+                            f'park to check {label}', 'checking the pass', k, i)
+        if got is None:
+            return False
+        st['commands'] += [dict(c, round=st['round'], step=f'park to check {label}')
+                           for c in got['commands']]
+        st['current_setup'] = None          # the next pass presents its setup again
+        try:
+            seen = self.cell.observe()
+        except JobError as exc:
+            self._finish(f'observation after {label} refused: {exc}', ok=False)
+            return False
+        after = self.cell.stain_map()
+        region = self.cell.pass_region(k, i)
+        c_p, a0 = pass_c_p(before[0], after[0], region, before[1])
+        rec = self.adjuster.after_pass(label, c_p, float(out.get('contact_time', 0.0)), a0)
+        rec.update(round=st['round'], setup_index=k, pass_number=i,
+                   region_triangles=int(len(region)), n_stained_seen=seen.n_stained,
+                   elapsed_s=self._elapsed())
+        st['adjustment']['state'] = self.adjuster.state()
+        if rec.get('changed'):
+            old = ', '.join(f'{n} {v:.4g}' for n, v in rec['old'].items())
+            new = ', '.join(f'{n} {v:.4g}' for n, v in rec['new'].items())
+            self._event(f'{label}: C_p {c_p:.3f} outside the prediction '
+                        f'{rec["predicted_mean"]:.3f} ± {rec["band_sigma"]:g}×'
+                        f'{rec["predicted_std"]:.3f}: parameters {old} -> {new}')
+        else:
+            self.log(f'  {label}: C_p {c_p:.3f}, predicted {rec["predicted_mean"]:.3f} ± '
+                     f'{rec["predicted_std"]:.3f}: kept')
+        self._save()
+        return True
 
     def _retried(self, step: Callable[[str], dict], base: str, what: str, phase: str,
                  k: int | None = None, i: int | None = None) -> dict | None:

@@ -246,6 +246,13 @@ class Campaign:
             return self.space.from_unit(self._lhs[k]), 'explore', None
         if self.count('exploit') >= s.n_exploit:
             return None
+        x, pred = self.exploit_point()
+        return x, 'exploit', pred
+
+    def exploit_point(self) -> tuple[NDArray[np.float64], dict]:
+        """(x (d,), prediction) the exploitation rule (gp.select_next) chooses given every
+        experiment so far (also the job's re-selection during adjustment, §X)."""
+        s = self.settings
         gp, gp_obj = self.fit()
         U, y = self.data('c_p')
         order = np.argsort(-y)[:3]
@@ -257,7 +264,7 @@ class Campaign:
         pred = {'mean': sel.mean, 'std': sel.std, 'probability': sel.probability,
                 'ei': sel.ei, 'n_feasible': sel.n_feasible, 'n_candidates': sel.n_candidates,
                 'rule': sel.rule}
-        return self.space.from_unit(sel.u), 'exploit', pred
+        return self.space.from_unit(sel.u), pred
 
     def record(self, x: NDArray[np.float64], phase: str, result: ExperimentResult,
                prediction: dict | None = None) -> dict:

@@ -31,8 +31,26 @@ def learned_yaml(campaign: Campaign, learned: dict) -> str:
             'y_th': campaign.settings.y_th, 'p_th': campaign.settings.p_th}
     head = ('# Process parameters learned by learn_parameters (GP regression, §VIII). The same\n'
             '# keys as config/process.yaml: pass this file as process_file to the job, the\n'
-            '# trajectory generator and cell_manager.\n')
-    return head + yaml.safe_dump({'process': proc, 'learned': meta}, sort_keys=False)
+            '# trajectory generator and cell_manager. ``campaign`` holds the experiments the\n'
+            '# job\'s adjustment (§X) refits the GP on; ``adjustment`` its settings.\n')
+    doc = {'part': {'force_limit': float(campaign.space.force_limit)}, 'process': proc,
+           'learned': meta, 'adjustment': {'enabled': True, 'band_sigma': 2.0},
+           'campaign': campaign_record(campaign)}
+    return head + yaml.safe_dump(doc, sort_keys=False, width=120)
+
+
+def campaign_record(campaign: Campaign) -> dict:
+    """What the job needs to refit the campaign's GP (core/params/adjust.py): its settings,
+    the space, and every experiment's learned values (in the space's order), C_p and rate."""
+    from dataclasses import asdict  # noqa: PLC0415
+
+    s = asdict(campaign.settings)
+    exps = [{'x': [float(e['x'][n]) for n in campaign.space.names],
+             'c_p': round(float(e['c_p']), 6), 'rate': float(e['rate']),
+             'outcome': str(e.get('outcome', 'succeeded'))}
+            for e in campaign.experiments]
+    return {'settings': s, 'space': campaign.space.describe(),
+            'force_limit': float(campaign.space.force_limit), 'experiments': exps}
 
 
 def experiments_table(campaign: Campaign) -> str:

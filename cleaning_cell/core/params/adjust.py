@@ -1,0 +1,207 @@
+"""Adjusting the operation parameters during the job (§X), ROS-free.
+
+The job runs with a learned parameter file (learn_parameters' learned_process.yaml): its
+``campaign`` section holds the campaign's experiments, on which the same GP as the campaign's is
+refitted (core/params/campaign.py). After each pass the C_p observed over the pass's region is
+compared with the GP's prediction at the pass's parameters: outside the band mean +- k sigma
+(k = ``adjustment.band_sigma`` of the file, default 2; sigma includes the GP's noise, so the
+band is the predictive interval of one observation) the pass becomes one more experiment
+(phase ``job``) and the next pass's parameters are re-selected by the campaign's exploitation
+rule (max EI among the candidates with P(C_p >= Y_th) >= P_th) within the campaign's bounds,
+which were checked against the controller limits and the part's force limit when the space
+was built (and are checked again here for the force limit of the job's own file). Inside the
+band nothing changes.
+
+A plain process.yaml (no ``campaign`` section) gives no adjuster: :func:`adjuster_from_config`
+returns None and why (the report says adjustment is off).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cleaning_cell.config import Config
+from cleaning_cell.core.params.campaign import Campaign, CampaignSettings
+from cleaning_cell.core.params.experiment import ExperimentResult
+from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError, ParamSpec
+from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from_config
+
+#: default band: observed C_p outside the predictive mean +- 2 sigma triggers a re-selection
+DEFAULT_BAND_SIGMA = 2.0
+
+
+def pass_c_p(before: dict[int, int], after: dict[int, int], region: ArrayLike,
+             areas: dict[int, float]) -> tuple[float, float]:
+    """C_p of one pass: of the ``region`` triangles (ids) stained before it (``before``: id ->
+    passes seen, > 0 stained), the area fraction whose passes needed went down (a pass removes
+    a layer: the job's measure of what the campaign's stroke C_p measures on fresh paint).
+    Returns (C_p, the region's stained area before, m^2); (nan, 0) when none was stained."""
+    ids = [int(i) for i in np.asarray(region, np.int64).reshape(-1) if before.get(int(i), 0) > 0]
+    a0 = sum(float(areas.get(i, 0.0)) for i in ids)
+    if a0 <= 0.0:
+        return float('nan'), 0.0
+    done = sum(float(areas.get(i, 0.0)) for i in ids if after.get(i, 0) < before[i])
+    return done / a0, a0
+
+
+@dataclass(frozen=True)
+class AdjustSettings:
+    """``band_sigma`` k of the band mean +- k sigma; ``enabled``."""
+
+    band_sigma: float = DEFAULT_BAND_SIGMA
+    enabled: bool = True
+
+
+class ProcessAdjuster:
+    """The job's parameter adjustment over a learned campaign.
+
+    Args:
+        campaign: the campaign (in memory) with its experiments; base: the job's process
+            parameters (the learned file's, the starting point); settings: the band.
+        source: where it came from (for the report).
+    """
+
+    def __init__(self, campaign: Campaign, base: ProcessParameters,
+                 settings: AdjustSettings = AdjustSettings(), source: str = ''):
+        self.campaign, self.settings, self.source = campaign, settings, source
+        self.space = campaign.space
+        self.base = base
+        x = np.array([getattr(base, n) for n in self.space.names], float)
+        if not self.space.contains(x):
+            raise ParameterSpaceError(f'{source}: the file\'s process {self.space.values(x)} is '
+                                      f'outside its campaign\'s bounds')
+        self.x = x
+        self.changes: list[dict] = []
+        self.checks: list[dict] = []
+        self.n_campaign = len(campaign.experiments)
+
+    # ------------------------------------------------------------------ state
+    def process(self) -> ProcessParameters:
+        """The parameters the next pass runs with: the base with the current learned values."""
+        return self.space.process(self.x)
+
+    def state(self) -> dict:
+        """JSON-able state (the job state keeps it: a resumed job goes on from it)."""
+        return {'x': self.space.values(self.x), 'changes': self.changes,
+                'checks': self.checks,
+                'job_experiments': self.campaign.experiments[self.n_campaign:]}
+
+    def restore(self, state: dict | None) -> None:
+        if not state:
+            return
+        self.x = np.array([float(state['x'][n]) for n in self.space.names])
+        self.changes = list(state.get('changes', []))
+        self.checks = list(state.get('checks', []))
+        self.campaign.experiments = (self.campaign.experiments[:self.n_campaign]
+                                     + list(state.get('job_experiments', [])))
+
+    def describe(self) -> str:
+        s = self.campaign.settings
+        return (f'on: GP of {self.n_campaign} campaign experiments ({self.source}); a pass '
+                f'whose C_p falls outside the prediction\'s mean ± {self.settings.band_sigma:g} σ '
+                f're-selects the next pass\'s {", ".join(self.space.names)} (max EI with '
+                f'P(C_p ≥ {s.y_th:g}) ≥ {s.p_th:g}, within the campaign\'s bounds)')
+
+    # ------------------------------------------------------------------ the method
+    def predict(self, x: ArrayLike | None = None) -> tuple[float, float]:
+        """GP mean and std of C_p at x (default the current parameters)."""
+        gp, _ = self.campaign.fit()
+        u = self.space.to_unit(self.x if x is None else np.asarray(x, float))
+        m, sd = gp.predict(u[None])
+        return float(m[0]), float(sd[0])
+
+    def after_pass(self, label: str, observed_c_p: float, duration: float = 0.0,
+                   a0: float = 0.0) -> dict:
+        """Compare the pass's observed C_p with the prediction at the parameters it ran with;
+        outside the band: record it as an experiment and re-select. Returns the check record
+        (``changed``, and ``old`` / ``new`` parameter values when it changed)."""
+        mean, std = self.predict()
+        k = self.settings.band_sigma
+        rec = {'pass': label, 'observed_c_p': float(observed_c_p), 'predicted_mean': mean,
+               'predicted_std': std, 'band_sigma': k, 'x': self.space.values(self.x),
+               'changed': False}
+        if not np.isfinite(observed_c_p):
+            rec['note'] = 'no stain seen in the pass\'s region before it: nothing to compare'
+            self.checks.append(rec)
+            return rec
+        inside = abs(observed_c_p - mean) <= k * std
+        rec['inside'] = bool(inside)
+        if inside or not self.settings.enabled:
+            self.checks.append(rec)
+            return rec
+        result = ExperimentResult(float(observed_c_p), 'succeeded', '', float(duration),
+                                  float(a0), float(a0) * (1.0 - float(observed_c_p)))
+        self.campaign.record(self.x, 'job', result, {'mean': mean, 'std': std,
+                                                     'probability': None, 'ei': None,
+                                                     'n_feasible': 0, 'n_candidates': 0,
+                                                     'rule': f'job pass {label}'})
+        x_new, pred = self.campaign.exploit_point()
+        new_proc = self.space.process(x_new)      # in bounds (raises otherwise)
+        limit = self.space.force_limit
+        if new_proc.normal_force > limit:        # never: the space's hi is checked at build
+            raise ParameterSpaceError(f'{self.source}: re-selected normal_force '
+                                      f'{new_proc.normal_force:g} N over {limit:g} N')
+        rec.update(changed=True, old=self.space.values(self.x), new=self.space.values(x_new),
+                   new_predicted_mean=float(pred['mean']), new_predicted_std=float(pred['std']),
+                   new_probability=float(pred['probability']), rule=pred['rule'])
+        self.x = np.asarray(x_new, float)
+        self.checks.append(rec)
+        self.changes.append(rec)
+        return rec
+
+
+def adjuster_from_config(cfg: Config, band_sigma: float | None = None
+                         ) -> tuple[ProcessAdjuster | None, str]:
+    """(the adjuster, why) of a process file: None with the reason when it has no campaign
+    (a plain process.yaml), adjustment is disabled, or the campaign has under two usable
+    experiments.
+
+    Raises:
+        ParameterSpaceError: a malformed campaign section (the field named).
+    """
+    if not cfg.has('campaign'):
+        return None, (f'off: {cfg.source} has no learned campaign (a plain process file): the '
+                      f'passes run with its parameters unchanged')
+    src = f'{cfg.source}: campaign'
+    base = process_from_config(cfg)
+    adj = cfg.get('adjustment', {}) or {}
+    if not isinstance(adj, dict):
+        raise ParameterSpaceError(f'{cfg.source}: adjustment must be a mapping, got {adj!r}')
+    k = float(band_sigma if band_sigma else adj.get('band_sigma', DEFAULT_BAND_SIGMA))
+    if not np.isfinite(k) or k <= 0:
+        raise ParameterSpaceError(f'{cfg.source}: adjustment.band_sigma must be > 0, got {k!r}')
+    enabled = bool(adj.get('enabled', True))
+    if not enabled:
+        return None, f'off: {cfg.source} adjustment.enabled is false'
+    c = cfg.get('campaign')
+    try:
+        specs = [ParamSpec(str(d['name']), float(d['lo']), float(d['hi']),
+                           tuple(d.get('tied', ()) or ()), str(d.get('scale', 'linear')))
+                 for d in c['space']]
+        force_limit = float(c['force_limit'])
+        if cfg.has('part.force_limit'):
+            force_limit = min(force_limit, cfg.get_float('part.force_limit', lo=0.0))
+        settings = CampaignSettings(**{k2: v for k2, v in c['settings'].items()
+                                       if k2 in {f.name for f in fields(CampaignSettings)}})
+        exps = list(c['experiments'])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ParameterSpaceError(f'{src}: malformed ({exc!r})') from None
+    space = ParameterSpace(specs, base, force_limit, f'{src}.space')
+    camp = Campaign(None, space, settings)
+    for j, e in enumerate(exps):
+        try:
+            x = [float(v) for v in e['x']]
+            if len(x) != space.dim:
+                raise ValueError(f'{len(x)} values for {space.dim} parameters')
+            camp.experiments.append({'index': j, 'phase': 'campaign',
+                                     'x': dict(zip(space.names, x, strict=True)),
+                                     'c_p': float(e['c_p']), 'rate': float(e.get('rate', 0.0)),
+                                     'outcome': str(e.get('outcome', 'succeeded'))})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ParameterSpaceError(f'{src}.experiments[{j}]: {exc}') from None
+    if len(camp.data('c_p')[1]) < 2:
+        return None, f'off: {src} has under two usable experiments (the GP needs two)'
+    ad = ProcessAdjuster(camp, base, AdjustSettings(k, enabled), str(cfg.source))
+    return ad, ad.describe()
