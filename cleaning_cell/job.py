@@ -31,8 +31,8 @@ def run(part: str | None, out: Path, rounds: int, log: Log, stop_area_cm2: float
     """Run the job in-process; returns (final job state, summary). ``process_file``: the
     process parameters (a learned file's campaign turns the adjustment of §X on; its band
     mean +- ``band_sigma`` sigma, default the file's)."""
-    from cleaning_cell.core.params.adjust import adjuster_from_config  # noqa: PLC0415
     from cleaning_cell.core.job.sequencer import JobSequencer, JobSettings, JobStore  # noqa
+    from cleaning_cell.core.params.adjust import adjuster_from_config  # noqa: PLC0415
     from cleaning_cell.inprocess import InProcessCell, part_views  # noqa: PLC0415
     from cleaning_cell.report import write_report  # noqa: PLC0415
     from cleaning_cell.sim.cell import SimCell  # noqa: PLC0415

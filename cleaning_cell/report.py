@@ -114,7 +114,8 @@ def _adjustment_lines(state: dict) -> list[str]:
         return md
     md += [f'{len(checks)} passes checked, {len(changes)} changes of the parameters.', '']
     if checks:
-        md += ['| pass | observed C_p | predicted mean ± σ | band | outcome |', '|---|---|---|---|---|']
+        md += ['| pass | observed C_p | predicted mean ± σ | band | outcome |',
+               '|---|---|---|---|---|']
         for c in checks:
             if c.get('changed'):
                 what = 'outside: re-selected'

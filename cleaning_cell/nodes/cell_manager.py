@@ -45,6 +45,7 @@ from cleaning_cell.core.job.sequencer import (
     PlanSummary,
     Seen,
 )
+from cleaning_cell.core.params.adjust import adjuster_from_config
 from cleaning_cell.core.paths.oscillation import process_from_config
 from cleaning_cell.inprocess import part_views
 from cleaning_cell.nodes.node_main import run_node
@@ -127,6 +128,8 @@ class DdsCell:
         self.service_timeout = 60.0
         self.restart_timeout = 60.0       # s to wait for a node that died under a call
         self._seen_ids: np.ndarray | None = None      # stained triangles of the last observe
+        self._seen_map: tuple[dict, dict] = ({}, {})  # its {id: passes}, {id: area}
+        self._assignment: dict | None = None          # the last plan's per-triangle fields
 
     # ------------------------------------------------------------------ plumbing
     def _on_result(self, msg: String) -> None:
@@ -340,6 +343,10 @@ class DdsCell:
         values = cv.values_from_diagnostic(perf)
         area = float(np.asarray(f['area'], float)[stained].sum())
         self._seen_ids = np.sort(np.asarray(f['triangle_id'], np.int64)[stained])
+        tid = np.asarray(f['triangle_id'], np.int64)
+        self._seen_map = ({int(i): int(p) for i, p in zip(tid, f['passes'], strict=True)
+                           if p > 0},
+                          {int(i): float(a) for i, a in zip(tid, f['area'], strict=True)})
         self._seen_pose = cv.matrix_from_pose(pose.pose)
         return Seen(int(stained.sum()), area, float(values.get('C_p', values.get('c_p', 0.0))),
                     cv.matrix_from_pose(pose.pose).tolist(), res.message)
@@ -369,6 +376,8 @@ class DdsCell:
                 f'{self._seen_ids.size}: its stain map is not the latest yet; planning again')
             time.sleep(1.0)
         k, passes = np.asarray(f['setup_index']), np.asarray(f['passes'])
+        self._assignment = {'ids': np.asarray(f['triangle_id'], np.int64), 'setup': k,
+                            'passes': passes}
         n_setups = int(k.max()) + 1 if k.size and k.max() >= 0 else 0
         status = {}
         try:
@@ -390,9 +399,24 @@ class DdsCell:
                      'reason': res.get('reason', '')}]
         return cmds
 
-    def run_pass(self, setup_index: int, pass_number: int, request_id: str) -> dict:
-        res = self.execute({'action': 'pass', 'setup_index': setup_index, 'pass': pass_number},
-                           request_id)
+    def stain_map(self) -> tuple[dict, dict]:
+        """({triangle id: passes > 0}, {triangle id: area m^2}) of the last observation."""
+        return self._seen_map
+
+    def pass_region(self, setup_index: int, pass_number: int) -> np.ndarray:
+        """Triangle ids pass ``pass_number`` of setup ``setup_index`` targets (the last
+        plan/assignment: the setup's triangles needing at least that many passes)."""
+        a = self._assignment
+        if a is None:
+            return np.zeros(0, np.int64)
+        return np.sort(a['ids'][(a['setup'] == setup_index) & (a['passes'] >= pass_number)])
+
+    def run_pass(self, setup_index: int, pass_number: int, request_id: str,
+                 process: dict | None = None) -> dict:
+        doc = {'action': 'pass', 'setup_index': setup_index, 'pass': pass_number}
+        if process is not None:          # the job's adjustment (§X): this pass's parameters
+            doc['process'] = process
+        res = self.execute(doc, request_id)
         plan = res.get('plan') or {}
         cmds = res.get('commands', [])
         return {'setup_index': setup_index, 'pass_number': pass_number,
@@ -461,8 +485,19 @@ class CellManager(Node):
                         'generator the same; e.g. learn_parameters\' learned_process.yaml); '
                         'checked at start and logged with the job; default config/process.yaml',
             read_only=True))
+        self.declare_parameter('adjust_band_sigma', 0.0, d(
+            description='adjustment during the job (§X, with a learned process_file): a pass '
+                        'whose C_p is outside the GP prediction\'s mean +- this many sigma '
+                        're-selects the next pass\'s parameters (0: the file\'s, default 2)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=100.0)],
+            read_only=True))
         self.process_file = self.get_parameter('process_file').value or 'process.yaml'
-        self.process = process_from_config(load_config(self.process_file))
+        proc_cfg = load_config(self.process_file)
+        self.process = process_from_config(proc_cfg)
+        self._proc_cfg = proc_cfg
+        # checked at start (a malformed campaign is bad input); built afresh for every job
+        self.adjustment_note = adjuster_from_config(
+            proc_cfg, self.get_parameter('adjust_band_sigma').value or None)[1]
         group = ReentrantCallbackGroup()
         self.cell = DdsCell(self, group)
         self.pub_status = self.create_publisher(DiagnosticStatus, 'cell/status', LATCHED)
@@ -522,11 +557,15 @@ class CellManager(Node):
                                self.process_file, self.process.as_dict())
         self.cell.abort.clear()
         self.cell.restart_timeout = float(self.get_parameter('restart_timeout').value)
+        adjuster, self.adjustment_note = adjuster_from_config(
+            self._proc_cfg, self.get_parameter('adjust_band_sigma').value or None)
         self.sequencer = JobSequencer(self.cell, settings, self.store, on_status=self.status,
                                       evaluate=self._evaluate,
-                                      log=lambda s: self.get_logger().info(s))
+                                      log=lambda s: self.get_logger().info(s),
+                                      adjuster=adjuster,
+                                      adjustment_note=self.adjustment_note)
         self.get_logger().info(f'job process parameters ({self.process_file}): '
-                               f'{self.process.as_dict()}')
+                               f'{self.process.as_dict()}; adjustment {self.adjustment_note}')
         self._thread = threading.Thread(target=self._run, name='job', daemon=True)
         self._thread.start()
         return True, ('resuming the job in ' if saved else 'job started in ') + str(

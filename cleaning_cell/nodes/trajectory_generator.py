@@ -325,6 +325,11 @@ class TrajectoryGenerator(Node):
                 return
             if action == 'pass':
                 problem = self._check_pass(req)
+                if not problem:
+                    try:
+                        self._request_process(req)
+                    except (TypeError, ValueError) as exc:
+                        problem = str(exc)
                 if problem:
                     self._reply(req, 'refused', problem)
                     return
@@ -383,10 +388,11 @@ class TrajectoryGenerator(Node):
                 holder_moved = bool(pre)
                 commands = pre
                 if outcome == 'succeeded':
-                    plan = self._plan_now(k, i)
+                    proc = self._request_process(req)
+                    plan = self._plan_now(k, i, proc)
                     self._publish_refuted(k, plan)
                     self._publish_markers(current=(k, i))
-                    out = self.executor_.run(plan, self._process())
+                    out = self.executor_.run(plan, proc)
                     commands += [c.as_dict() for c in out.commands]
                     outcome, reason = out.outcome, out.reason
         except DriverLostError as exc:      # no joint states: the driver is gone
@@ -418,14 +424,29 @@ class TrajectoryGenerator(Node):
             return 'aborted', f'{bad[-1]["kind"]}: {bad[-1]["reason"]}', cmds
         return 'succeeded', '', cmds
 
-    def _plan_now(self, k: int, i: int) -> PassPlan:
+    def _request_process(self, req: dict) -> ProcessParameters:
+        """The pass's process parameters: the node's ``process.*`` with the request's
+        ``process`` over them (checked by check_request against the driver's limits; the
+        part's force limit checked here)."""
+        proc = self._process()
+        extra = req.get('process')
+        if not extra:
+            return proc
+        proc = ProcessParameters(**{**proc.as_dict(), **extra})
+        if proc.normal_force > self.force_limit:
+            raise ValueError(f'request process.normal_force {proc.normal_force:g} N is over '
+                             f'the part\'s force limit {self.force_limit:g} N '
+                             f'({self._force_source})')
+        return proc
+
+    def _plan_now(self, k: int, i: int, process: ProcessParameters | None = None) -> PassPlan:
         """Pass i of setup k on the part where it is now: the holder's joint state x the grasp
         (as observed), never the plan's nominal pose nor any ground truth."""
         with self._lock:
             sp = self.patches[k]
         q_holder = self.arms.joint_positions('holder')
         T_world_part = self.holder.fk_world(q_holder) @ self.grasp
-        self.planner.process = self._process()
+        self.planner.process = process or self._process()
         self.planner.contact_valid = contact_check(self.motions, q_holder)
         plan = self.planner.plan_pass(T_world_part, sp.pass_patches(i), i, k,
                                       q_start=self.arms.joint_positions('cleaner'), holder=None)

@@ -27,6 +27,10 @@ again, never executed twice. Result (``trajectory/result``, String, JSON)::
               "uncovered_patch_ids": [], "planning_time": 0.2, "notes": []}}
 
 ``partial``: some motion failed and the pass went on after recovering (the reasons are listed).
+
+A pass request may carry ``"process": {"speed": 0.02, ...}`` (process.yaml keys, any subset):
+this pass's process parameters over the node's ``process.*`` (the job's adjustment, §X); a value
+the driver would refuse or a normal force over the part's limit refuses the request.
 """
 from __future__ import annotations
 
@@ -73,6 +77,16 @@ def check_request(req: dict) -> str:
             return f'{key} must be an integer, got {v!r}'
         if v < lo:
             return f'{key} must be >= {lo}, got {v}'
+    if 'process' in req:
+        from cleaning_cell.core.paths.oscillation import validate_process  # noqa: PLC0415
+
+        proc = req['process']
+        if action != 'pass' or not isinstance(proc, dict):
+            return f'process: a mapping of process parameters on a pass request, got {proc!r}'
+        try:
+            validate_process(proc, 'request process')
+        except ValueError as exc:
+            return str(exc)
     return ''
 
 
