@@ -155,3 +155,28 @@ def test_the_sequencer_sends_the_reselected_parameters_with_the_next_pass(learne
     assert cell.calls[:9] == ['park', 'observe', ('present', 0), ('pass', 0, 1), 'park',
                               'observe', ('present', 0), ('pass', 0, 2), 'park']
     assert [p['process'] for p in state['passes']] == cell.processes
+
+
+@pytest.mark.slow
+def test_the_in_process_job_on_the_coupon_adjusts_with_a_learned_file(learned_file, tmp_path):
+    """The in-process job (one round on the coupon) with the learned file: every pass checked,
+    each ran with the parameters the adjuster held then; with plain process.yaml the state
+    says adjustment is off (that path's passes carry no process of their own)."""
+    from cleaning_cell.job import Log, run  # noqa: PLC0415
+
+    state, _ = run('test_coupon', tmp_path / 'a', 1, Log(), process_file=str(learned_file),
+                   band_sigma=0.05)
+    adj = state['adjustment']
+    assert adj['active'] and '0.05 σ' in adj['note']
+    checks, passes = adj['state']['checks'], state['passes']
+    assert passes and len(checks) == len(passes)
+    assert passes[0]['process'] == process_from_config(load_config(learned_file)).as_dict()
+    assert adj['state']['changes']
+    for c, nxt in zip(checks, passes[1:], strict=False):
+        want = c['new'] if c['changed'] else c['x']
+        assert all(nxt['process'][n] == pytest.approx(v) for n, v in want.items())
+    report = (tmp_path / 'a' / 'report.md').read_text()
+    assert 'Adjustment on: GP of 12 campaign experiments' in report and '->' in report
+    state, _ = run('test_coupon', tmp_path / 'b', 1, Log())
+    assert not state['adjustment']['active'] and 'process' not in state['passes'][0]
+    assert 'Adjustment off:' in (tmp_path / 'b' / 'report.md').read_text()
