@@ -21,6 +21,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from cleaning_cell.files import atomic_write
 
 STATE_SCHEMA = 'cleaning_cell/job_state'
@@ -32,6 +35,20 @@ DRIVER_RETRIES = 3
 def driver_lost(result: dict) -> bool:
     """A pass or command result the driver's loss (a crash, a restart) interrupted."""
     return result.get('outcome') == 'aborted' and 'driver lost' in str(result.get('reason', ''))
+
+
+def pass_c_p(before: dict[int, int], after: dict[int, int], region: ArrayLike,
+             areas: dict[int, float]) -> tuple[float, float]:
+    """C_p of one pass: of the ``region`` triangles (ids) stained before it (``before``: id ->
+    passes seen, > 0 stained), the area fraction whose passes needed went down (a pass removes
+    a layer: the job's measure of what the campaign's stroke C_p measures on fresh paint).
+    Returns (C_p, the region's stained area before, m^2); (nan, 0) when none was stained."""
+    ids = [int(i) for i in np.asarray(region, np.int64).reshape(-1) if before.get(int(i), 0) > 0]
+    a0 = sum(float(areas.get(i, 0.0)) for i in ids)
+    if a0 <= 0.0:
+        return float('nan'), 0.0
+    done = sum(float(areas.get(i, 0.0)) for i in ids if after.get(i, 0) < before[i])
+    return done / a0, a0
 
 
 @dataclass
@@ -359,8 +376,6 @@ class JobSequencer:
         """§X: observe after the pass, its C_p over the pass's region against the GP's
         prediction; outside the band the adjuster re-selects the next pass's parameters. The
         holder then presents the setup again. False: the job finished (a step failed)."""
-        from cleaning_cell.core.params.adjust import pass_c_p  # noqa: PLC0415
-
         st = self.state
         label = f'round {st["round"]} setup {k + 1} pass {i}'
         self._status('checking the pass', k, i)

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from cleaning_cell.config import Config
+from cleaning_cell.core.job.sequencer import pass_c_p  # noqa: F401 - the pass's C_p (§X)
 from cleaning_cell.core.params.campaign import Campaign, CampaignSettings
 from cleaning_cell.core.params.experiment import ExperimentResult
 from cleaning_cell.core.params.space import ParameterSpace, ParameterSpaceError, ParamSpec
@@ -30,20 +31,6 @@ from cleaning_cell.core.paths.oscillation import ProcessParameters, process_from
 
 #: default band: observed C_p outside the predictive mean +- 2 sigma triggers a re-selection
 DEFAULT_BAND_SIGMA = 2.0
-
-
-def pass_c_p(before: dict[int, int], after: dict[int, int], region: ArrayLike,
-             areas: dict[int, float]) -> tuple[float, float]:
-    """C_p of one pass: of the ``region`` triangles (ids) stained before it (``before``: id ->
-    passes seen, > 0 stained), the area fraction whose passes needed went down (a pass removes
-    a layer: the job's measure of what the campaign's stroke C_p measures on fresh paint).
-    Returns (C_p, the region's stained area before, m^2); (nan, 0) when none was stained."""
-    ids = [int(i) for i in np.asarray(region, np.int64).reshape(-1) if before.get(int(i), 0) > 0]
-    a0 = sum(float(areas.get(i, 0.0)) for i in ids)
-    if a0 <= 0.0:
-        return float('nan'), 0.0
-    done = sum(float(areas.get(i, 0.0)) for i in ids if after.get(i, 0) < before[i])
-    return done / a0, a0
 
 
 @dataclass(frozen=True)
