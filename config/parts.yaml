@@ -62,6 +62,51 @@ parts:
     max_face_area: 1.0e-5
     stain: {n_faces: 1000, n_blobs: 20, max_passes: 3, seed: 0}
 
+  demo_bowl_rim:                     # the shell with 20 placed spots along the rim: 3 setups
+    # The demo_bowl shell with a stain of 20 spots of 50 triangles placed (stain.centres) where
+    # no two part poses reach them all: 14 on the outer wall (13 high, under the rim) and 6 on
+    # the inner wall just under the rim, all round the bowl. Chosen greedily over the fine-uniform setup grid of planner.yaml's
+    # space (every pose's reach tested on the spots' triangles): the planner plans 3 setups
+    # (proved optimal over its candidates). Execution does not yet clean it: near the rim the
+    # driver stops contact paths whose tool side touches the rim band (issue 11's note).
+    generator: demo_bowl_shell
+    observation_views: 3
+    params:
+      thickness: 0.004
+      semi_axes: [0.2021, 0.1555]
+      depth: 0.1394
+      skew: 0.15
+      tilt_deg: 5.0
+      tilt_azimuth_deg: 30.0
+      mean_face_area: 9.45e-6
+    max_face_area: 1.0e-5
+    stain:
+      n_faces: 1000
+      n_blobs: 20
+      max_passes: 3
+      seed: 0
+      centres:                       # m, part frame (the face nearest each point)
+        - [-0.193, -0.045, 0.119]
+        - [-0.162, -0.073, 0.100]
+        - [-0.073, -0.126, 0.097]
+        - [-0.050, -0.147, 0.120]
+        - [0.013, -0.145, 0.115]
+        - [0.065, -0.129, 0.107]
+        - [0.100, -0.123, 0.130]
+        - [0.172, -0.078, 0.146]
+        - [0.166, -0.051, 0.116]
+        - [0.191, -0.034, 0.150]
+        - [0.200, 0.003, 0.154]
+        - [0.178, 0.071, 0.147]
+        - [0.135, 0.113, 0.150]
+        - [0.040, 0.143, 0.120]
+        - [-0.038, 0.142, 0.110]
+        - [-0.112, 0.138, 0.136]
+        - [-0.126, 0.114, 0.110]
+        - [-0.176, 0.084, 0.120]
+        - [-0.141, 0.024, 0.059]
+        - [-0.209, 0.005, 0.120]
+
   demo_bowl_splatter:                # the shell with a 300-spot splatter: 3 setups (slow to run)
     # A closed shell: the inside is exactly demo_bowl_single's mesh (faces 0..15727, same
     # indices), then the outside and the rim band (cleaning_cell.core.geometry.surfaces.demo_bowl_shell).

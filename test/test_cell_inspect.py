@@ -87,7 +87,8 @@ def test_lists_the_graph(graph):
         res.stdout.split()), res.stdout + res.stderr
     for _ in range(3):
         res = inspect('services')
-        if '/test/ping [std_srvs/srv/Trigger]' in res.stdout:
+        if ('/test/ping [std_srvs/srv/Trigger]' in res.stdout
+                and '/cell_manager/start_job [std_srvs/srv/Trigger]' in res.stdout):
             break
     assert '/cell_manager/start_job [std_srvs/srv/Trigger]' in res.stdout, res.stdout
     assert '/test/ping [std_srvs/srv/Trigger]' in res.stdout, res.stdout

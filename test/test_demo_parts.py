@@ -1,6 +1,7 @@
 """The built-in demo parts of config/parts.yaml: the multi-setup demo bowl (the main job's
-default), its 3-setup splatter and single-setup variants and two more cell-sized parts,
-planned by the cell's setup planner with config/planner.yaml defaults (as the job does)."""
+default), its 3-setup splatter and rim variants, its single-setup variant and two more
+cell-sized parts, planned by the cell's setup planner with config/planner.yaml defaults (as the
+job does)."""
 from __future__ import annotations
 
 import time
@@ -12,10 +13,11 @@ from numpy.testing import assert_array_equal
 from cleaning_cell.config import load_config
 from cleaning_cell.configured import build_part, demo_part_name, setup_planner
 from cleaning_cell.core.geometry.mesh import validate_mesh
-from cleaning_cell.core.geometry.stain import generate_stain, stain_stats
+from cleaning_cell.core.geometry.stain import generate_stain, generate_stain_blobs, stain_stats
 from cleaning_cell.core.setups.setup_planning import part_from_stain
 
-MULTI, SPLATTER, SINGLE = 'demo_bowl', 'demo_bowl_splatter', 'demo_bowl_single'
+MULTI, SPLATTER, SINGLE, RIM = ('demo_bowl', 'demo_bowl_splatter', 'demo_bowl_single',
+                                'demo_bowl_rim')
 NEW = ('saddle_panel', 'elliptic_dome')
 
 
@@ -79,6 +81,20 @@ def test_multi_demo_inside_is_the_single_bowl(parts):
     assert shell.face_areas.max() <= 1e-5
 
 
+def test_rim_variant_places_its_spots_where_they_say(parts):
+    p = get(parts, RIM)
+    assert_array_equal(p.mesh.faces, get(parts, MULTI).mesh.faces)     # the same shell
+    centres = np.asarray(load_config('parts.yaml').get(f'parts.{RIM}.stain.centres'), float)
+    assert centres.shape == (20, 3)
+    _, blob = generate_stain_blobs(p.mesh, 1000, 0, 20, 3, centres)
+    assert_array_equal(blob >= 0, p.stain > 0)
+    for k, c in enumerate(centres):        # blob k holds the face nearest its centre
+        nearest = int(np.argmin(np.linalg.norm(p.mesh.face_centroids - c, axis=1)))
+        assert blob[nearest] == k
+    assert (np.bincount(blob[blob >= 0]) == 50).all()      # placed spots: one size
+    assert p.info['stain']['centres'] == centres.tolist()
+
+
 def test_single_variant_is_todays_demo_bowl(parts):
     p = get(parts, SINGLE)
     assert p.mesh.n_faces == 15728
@@ -97,7 +113,7 @@ def test_new_parts_build_validate_and_fit_the_cell(parts, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('name,at_least', [(MULTI, 2), (SPLATTER, 3)])
+@pytest.mark.parametrize('name,at_least', [(MULTI, 2), (SPLATTER, 3), (RIM, 3)])
 def test_shell_demos_need_several_setups_the_holder_can_present(parts, name, at_least):
     planner, result, seconds = plan(get(parts, name))
     assert result.n_setups >= at_least, result.summary()

@@ -147,3 +147,35 @@ def test_demo_and_synthetic_stain_sizes(bowl, schwefel):
     assert cfg.get_int('parts.demo_bowl.stain.n_faces') == 1000
     s = stain_for('schwefel', schwefel)
     assert (s > 0).sum() == cfg.get_int('parts.schwefel.stain.n_faces')
+
+
+def test_placed_centres_grow_the_first_blobs_there(bowl):
+    centres = bowl.face_centroids[[100, 9000]] + [0.0, 0.0, 0.002]
+    passes, blob = generate_stain_blobs(bowl, 300, 7, 3, 3, centres)
+    assert (passes > 0).sum() == 300 and (np.bincount(blob[blob >= 0]) == 100).all()
+    assert blob[100] == 0 and blob[9000] == 1           # the faces nearest the points
+    again, _ = generate_stain_blobs(bowl, 300, 7, 3, 3, centres)
+    assert_array_equal(again, passes)
+    # without centres the same seed places its blobs elsewhere
+    assert (generate_stain_blobs(bowl, 300, 7, 3, 3)[0] != passes).any()
+
+
+@pytest.mark.parametrize('centres,msg', [
+    ([[0.0, 0.0]], r'list of \[x, y, z\] points'),
+    ([[0.0, 0.0, 0.0]] * 4, r'4 stain centres for n_blobs = 3'),
+    ([[0.0, 0.0, 5.0]], r'stain centre 0 = \[0.0, 0.0, 5.0\] is more than 1 cm outside'),
+])
+def test_bad_centres_are_named(bowl, centres, msg):
+    with pytest.raises(ValueError, match=msg):
+        generate_stain_blobs(bowl, 300, 7, 3, 3, centres)
+
+
+def test_bad_centres_in_parts_yaml_name_file_and_field(tmp_path):
+    from cleaning_cell.config import ConfigError, load_config
+    from cleaning_cell.settings.geometry import stain_centres
+
+    f = tmp_path / 'parts.yaml'
+    f.write_text('parts:\n  p:\n    stain: {n_faces: 10, seed: 0, centres: [[0.1, 0.2]]}\n')
+    with pytest.raises(ConfigError, match=r"parts.yaml.*field 'centres'.*\[\[0.1, 0.2\]\]"):
+        stain_centres(load_config(f).section('parts.p.stain'))
+

@@ -112,6 +112,7 @@ def _stain_spec(spec: Config, overrides: tuple[int | None, ...]) -> dict:
         for (key, (_, lo, hi)), value in zip(STAIN_FIELDS.items(), overrides, strict=True):
             if value is None and (key in ('n_faces', 'seed') or st.has(key)):
                 base[key] = st.get_int(key, lo=lo, hi=hi)
+        base['centres'] = stain_centres(st)
     return stain_spec(*overrides, base=base)
 
 
@@ -186,5 +187,22 @@ def stain_for(part_name: str, mesh: PartMesh, cfg: Config) -> np.ndarray:
     st = cfg.section(f'parts.{part_name}.stain')
     return generate_stain(mesh, st.get_int('n_faces', lo=0), st.get_int('seed', lo=0),
                           st.get_int('n_blobs', 3, lo=1), st.get_int('max_passes', 3, lo=1,
-                                                                   hi=127))
+                                                                   hi=127),
+                          stain_centres(st))
+
+
+def stain_centres(st: Config) -> np.ndarray | None:
+    """The optional ``centres`` of a stain section: (K, 3) part-frame points (m) of placed
+    spots, or None."""
+    if not st.has('centres'):
+        return None
+    raw = st.get('centres')
+    try:
+        c = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        c = np.zeros((0, 0))
+    if c.ndim != 2 or c.shape[1:] != (3,) or not np.isfinite(c).all():
+        raise ConfigError(f'{st.source}: field \'centres\': must be a list of [x, y, z] points '
+                          f'in metres, got {raw!r}')
+    return c
 

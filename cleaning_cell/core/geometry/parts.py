@@ -65,7 +65,9 @@ def stain_spec(stain_faces: int | None = None, seed: int | None = None,
                base: dict | None = None) -> dict:
     """Stain settings: explicit values (checked against :data:`STAIN_FIELDS`) win over
     ``base`` (a part's own stain, already checked), then the defaults (``n_faces`` -1: a
-    fraction of the faces, :data:`DEFAULT_STAIN_FRACTION`)."""
+    fraction of the faces, :data:`DEFAULT_STAIN_FRACTION`). ``base``'s placed spot
+    ``centres`` ((K, 3) m, see :func:`generate_stain_blobs`) are kept unless ``n_blobs`` is
+    given."""
     base = base or {}
     out = {}
     for key, value in zip(STAIN_FIELDS, (stain_faces, seed, n_blobs, max_passes), strict=True):
@@ -76,6 +78,7 @@ def stain_spec(stain_faces: int | None = None, seed: int | None = None,
             out[key] = value
         else:
             out[key] = base.get(key, default)
+    out['centres'] = base.get('centres') if n_blobs is None else None
     return out
 
 
@@ -337,7 +340,8 @@ def _finish(mesh: PartMesh, st: dict, max_face_area: float, source: dict) -> Pre
     if st['n_faces'] > mesh.n_faces:
         raise ValueError(f'{mesh.name}: stain of {st["n_faces"]} faces does not fit a mesh of '
                          f'{mesh.n_faces} faces')
-    stain = generate_stain(mesh, st['n_faces'], st['seed'], st['n_blobs'], st['max_passes'])
+    stain = generate_stain(mesh, st['n_faces'], st['seed'], st['n_blobs'], st['max_passes'],
+                           st['centres'])
     stats = stain_stats(mesh, stain)
     a = mesh.face_areas
     info = {
@@ -352,7 +356,9 @@ def _finish(mesh: PartMesh, st: dict, max_face_area: float, source: dict) -> Pre
         'bounds': mesh.bounds.tolist(),
         'stain': dict(stats, faces_per_pass={str(k): v for k, v in
                                              stats['faces_per_pass'].items()},
-                      seed=st['seed'], n_blobs=st['n_blobs'], max_passes=st['max_passes']),
+                      seed=st['seed'], n_blobs=st['n_blobs'], max_passes=st['max_passes'],
+                      **({} if st['centres'] is None else
+                         {'centres': np.asarray(st['centres']).tolist()})),
         'files': {'mesh': MESH_FILE, 'stain': STAIN_FILE},
     }
     return PreparedPart(mesh, stain, info, None)

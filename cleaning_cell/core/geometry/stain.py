@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import scipy.sparse
+from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import dijkstra
 
 from cleaning_cell.core.geometry.mesh import PartMesh
@@ -22,17 +23,21 @@ CENTRE_CLEARANCE = 1.5  # clearances beyond this many blob sizes count the same 
 
 
 def generate_stain(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int = 3,
-                   max_passes: int = 3) -> np.ndarray:
+                   max_passes: int = 3, centres: ArrayLike | None = None) -> np.ndarray:
     """(F,) int8 passes of a seeded stain; see :func:`generate_stain_blobs` for the method."""
-    return generate_stain_blobs(mesh, n_faces, seed, n_blobs, max_passes)[0]
+    return generate_stain_blobs(mesh, n_faces, seed, n_blobs, max_passes, centres)[0]
 
 
 def generate_stain_blobs(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int = 3,
-                         max_passes: int = 3) -> tuple[np.ndarray, np.ndarray]:
+                         max_passes: int = 3, centres: ArrayLike | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """A stain of exactly ``n_faces`` faces in ``n_blobs`` connected blobs; deterministic per seed.
 
     Blob sizes are a seeded random split of ``n_faces``. Centres are seeded random faces, each
-    picked among random candidates with clearance from the mesh boundary and earlier centres.
+    picked among random candidates with clearance from the mesh boundary and earlier centres;
+    with ``centres``, the first blobs grow from the faces whose centroids are nearest those
+    points instead (placed spots, e.g. round a rim that no single part pose reaches whole), and
+    every blob has the same size (``n_faces`` split evenly).
     Each blob grows best-first over the face adjacency graph from its centre, never into a face
     of an earlier blob, so each blob is a connected set; the growth priority is the distance to
     the centre times exp(gain * smooth seeded noise), so outlines are irregular. If a blob
@@ -47,6 +52,8 @@ def generate_stain_blobs(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int =
         seed: the random seed (any non-negative int).
         n_blobs: number of blobs, >= 1 (at most ``n_faces`` are used).
         max_passes: highest pass count, 1..127.
+        centres: (K, 3) points in the part frame (m), K <= n_blobs: the first K blob centres
+            (each the free face nearest its point); the other blobs' centres are random.
 
     Returns:
         passes: (F,) int8 passes per face, 0 outside the stain.
@@ -61,6 +68,7 @@ def generate_stain_blobs(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int =
     _check_int('seed', seed, 0, 2 ** 63 - 1, mesh.name)
     _check_int('n_blobs', n_blobs, 1, 10 ** 6, mesh.name)
     _check_int('max_passes', max_passes, 1, 127, mesh.name)
+    placed = _placed_centres(mesh, centres, n_blobs)
     passes = np.zeros(F, np.int8)
     blob_id = np.full(F, -1, np.int16)
     if n_faces == 0:
@@ -68,6 +76,8 @@ def generate_stain_blobs(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int =
     rng = np.random.default_rng(seed)
     n_blobs = min(n_blobs, n_faces)
     sizes = _blob_sizes(rng, n_faces, n_blobs)
+    if len(placed):                  # placed spots: one size, n_faces split evenly
+        sizes = [n_faces // n_blobs + (k < n_faces % n_blobs) for k in range(n_blobs)]
     scale = math.sqrt(mesh.total_area * n_faces / F / n_blobs)   # m, side of a blob's area
     noise = _noise_field(mesh.face_centroids, rng, scale)
     margin = _boundary_distance(mesh)
@@ -76,7 +86,10 @@ def generate_stain_blobs(mesh: PartMesh, n_faces: int, seed: int, n_blobs: int =
     queue = list(sizes)
     while queue:
         want = queue.pop(0)
-        centre = _pick_centre(mesh, rng, taken, centres, margin, CENTRE_CLEARANCE * scale)
+        if len(centres) < len(placed):
+            centre = _nearest_free(mesh, placed[len(centres)], taken)
+        else:
+            centre = _pick_centre(mesh, rng, taken, centres, margin, CENTRE_CLEARANCE * scale)
         centres.append(centre)
         priority = (np.linalg.norm(mesh.face_centroids - mesh.face_centroids[centre], axis=1)
                     * np.exp(NOISE_GAIN * noise))
@@ -115,6 +128,35 @@ def count_components(mesh: PartMesh, face_mask: np.ndarray) -> int:
 
 
 # --------------------------------------------------------------------------- helpers
+
+def _placed_centres(mesh: PartMesh, centres: ArrayLike | None, n_blobs: int
+                    ) -> NDArray[np.float64]:
+    """(K, 3) checked placed centres (K = 0 without)."""
+    if centres is None:
+        return np.zeros((0, 3))
+    c = np.asarray(centres, dtype=np.float64)
+    if c.size == 0:
+        return np.zeros((0, 3))
+    if c.ndim != 2 or c.shape[1] != 3 or not np.isfinite(c).all():
+        raise ValueError(f'{mesh.name}: stain centres must be a list of [x, y, z] points (m), '
+                         f'got shape {c.shape}')
+    if len(c) > n_blobs:
+        raise ValueError(f'{mesh.name}: {len(c)} stain centres for n_blobs = {n_blobs} '
+                         '(at most one per blob)')
+    lo, hi = mesh.bounds
+    far = np.flatnonzero(np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) > 0.01)
+    if far.size:
+        raise ValueError(f'{mesh.name}: stain centre {far[0]} = {c[far[0]].tolist()} is more '
+                         f'than 1 cm outside the part (bounds {lo.tolist()} .. {hi.tolist()} m)')
+    return c
+
+
+def _nearest_free(mesh: PartMesh, point: NDArray[np.float64], taken: np.ndarray) -> int:
+    """The face not yet taken whose centroid is nearest ``point`` (3,)."""
+    d = np.linalg.norm(mesh.face_centroids - point, axis=1)
+    d[taken] = np.inf
+    return int(np.argmin(d))
+
 
 def _check_int(field: str, value: object, lo: int, hi: int, name: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
