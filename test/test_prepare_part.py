@@ -110,9 +110,9 @@ def test_defaults_for_a_mesh_file(tmp_path):
 
 @pytest.mark.parametrize('args,expected', [
     (['--mesh', 'missing.stl'], 'missing.stl: mesh file not found'),
-    (['--part', 'teapot'], "no part 'teapot' (parts: concave_bowl, demo_bowl, demo_bowl_single, "
-                           'demo_bowl_splatter, elliptic_dome, hyperboloid, saddle_panel, '
-                           'schwefel, sine, test_coupon)'),
+    (['--part', 'teapot'], "no part 'teapot' (parts: concave_bowl, demo_bowl, demo_bowl_rim, "
+                           'demo_bowl_single, demo_bowl_splatter, elliptic_dome, hyperboloid, '
+                           'saddle_panel, schwefel, sine, test_coupon)'),
     (['--part', 'schwefel', '--max-face-area', '-1'],
      'max_face_area must be a positive number, got -1.0'),
     (['--part', 'schwefel', '--max-face-area', 'nan'],
@@ -174,9 +174,9 @@ def test_load_prepared_errors(tmp_path):
 
 
 def test_build_part_overrides_and_names():
-    assert part_names() == ['concave_bowl', 'demo_bowl', 'demo_bowl_single', 'demo_bowl_splatter',
-                            'elliptic_dome', 'hyperboloid', 'saddle_panel', 'schwefel', 'sine',
-                            'test_coupon']
+    assert part_names() == ['concave_bowl', 'demo_bowl', 'demo_bowl_rim', 'demo_bowl_single',
+                            'demo_bowl_splatter', 'elliptic_dome', 'hyperboloid', 'saddle_panel',
+                            'schwefel', 'sine', 'test_coupon']
     assert demo_part_name() == 'demo_bowl'
     p = build_part('schwefel', stain_faces=4000, seed=9, max_face_area=6e-4)
     assert p.mesh.face_areas.max() <= 6e-4
