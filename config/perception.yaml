@@ -31,6 +31,18 @@ localisation:
   contradiction_tolerance: 0.012
   seed: 11
 
+# The part sits rigidly in the gripper: every view's ICP pose in the holder's flange frame
+# estimates the same grasp, and their mean is 5x closer on the demo (0.6 mm / 0.45 deg against
+# 2-3.3 mm / 0.5-1.0 deg per view). Off by default: with the accurate pose the demo's first
+# round cleans more (95.3 % against 89.5 %), but the job ends at 96.8 % (99.7 % without): the
+# patches left (the rim band, the wall under the rim, the outer bottom by the gripper) fail the
+# pass planner's tool-side and arm collision checks, which the biased pose happened to pass
+# (README, "Grasp fusion").
+grasp_fusion:
+  enabled: false
+  slip_distance: 0.01          # m; a view farther than this from the mean restarts it (the part
+  slip_angle_deg: 3.0          #   moved in the gripper); deg, the same for the rotation
+
 segmentation:
   n_clusters: 4                # N_c; passes 0 .. N_c - 1
   seed: 5

@@ -3,10 +3,13 @@ segmentation and visibility sections -> CameraModel and the params dataclasses; 
 of both files."""
 from __future__ import annotations
 
+import math
+
 from cleaning_cell.config import Config, ConfigError
 from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import make_transform
 from cleaning_cell.core.perception.camera_model import CameraModel, camera_pose_from_eye_target
+from cleaning_cell.core.perception.grasp_fusion import GraspFusion
 from cleaning_cell.core.perception.localisation import LocalisationParams
 from cleaning_cell.core.perception.observation import StainObserver
 from cleaning_cell.core.perception.stain_segmentation import SegmentationParams
@@ -88,4 +91,15 @@ def stain_observer(mesh: PartMesh, perception: Config, cell: Config) -> StainObs
                                cell.get_float('camera.depth_noise_sigma_at_1m', lo=0.0)),
         {arm: load_robot(arm, cell) for arm in ('holder', 'cleaner')},
         make_transform(cell.get_vector('grasp.xyz', 3), cell.get_vector('grasp.rpy', 3)),
-        keep_palette=perception.get_bool('segmentation.keep_palette', True))
+        keep_palette=perception.get_bool('segmentation.keep_palette', True),
+        fusion=grasp_fusion_from_config(perception))
+
+
+def grasp_fusion_from_config(perception: Config) -> GraspFusion | None:
+    """perception.yaml ``grasp_fusion`` (enabled, slip_distance m, slip_angle_deg); None when
+    it is off."""
+    if not perception.get_bool('grasp_fusion.enabled', False):
+        return None
+    return GraspFusion(perception.get_float('grasp_fusion.slip_distance', 0.01, lo=1e-4, hi=1.0),
+                       math.radians(perception.get_float('grasp_fusion.slip_angle_deg', 3.0,
+                                                         lo=0.01, hi=90.0)))

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cleaning_cell.core.geometry.mesh import PartMesh
-from cleaning_cell.core.geometry.transforms import apply
+from cleaning_cell.core.geometry.transforms import apply, invert
 from cleaning_cell.core.kinematics.robots import RobotModel
 from cleaning_cell.core.perception.camera_model import CameraModel
 from cleaning_cell.core.perception.cleaning_performance import (
@@ -21,6 +21,7 @@ from cleaning_cell.core.perception.cleaning_performance import (
     stain_image_from_triangles,
     stained_area,
 )
+from cleaning_cell.core.perception.grasp_fusion import GraspFusion
 from cleaning_cell.core.perception.localisation import (
     LocalisationParams,
     LocalisationResult,
@@ -86,13 +87,17 @@ class StainObserver:
             the later ones (perception.yaml ``segmentation.keep_palette``); False re-runs k-means
             on every frame as §VII does, which merges partly cleaned paint into the clean
             colour once most of the stain is gone.
+        fusion: the part pose of a view is the grasp fused over the views so far
+            (:class:`GraspFusion`, perception.yaml ``localisation.fuse_views``) times the
+            holder's flange pose, when the holder's joints are given; None: the view's own ICP
+            pose.
     """
 
     def __init__(self, mesh: PartMesh, camera: CameraModel, loc_params: LocalisationParams,
                  seg_params: SegmentationParams, vis_params: VisibilityParams,
                  robots: dict[str, RobotModel] | None = None,
                  T_flange_part: ArrayLike | None = None, arm_radius: float = 0.085,
-                 keep_palette: bool = True):
+                 keep_palette: bool = True, fusion: GraspFusion | None = None):
         self.mesh = mesh
         self.camera = camera
         self.loc_params = loc_params
@@ -103,6 +108,8 @@ class StainObserver:
                               else np.asarray(T_flange_part, float))
         self.arm_radius = arm_radius
         self.keep_palette = keep_palette
+        #: the grasp fused over views (None: each view's own ICP pose is the part pose)
+        self.fusion = fusion
         self.palette = None               # Segmentation of the first view (levels), or None
         self.model = part_model(mesh, loc_params)
         self.passes: NDArray[np.int64] | None = None
@@ -140,13 +147,20 @@ class StainObserver:
         t0 = time.perf_counter()
         loc = localise(cloud, cam, self.model, self.loc_params, prior,
                        self.capsules(joints or {}))
-        t['localise'] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        seg = (self.seg_params if n_clusters is None
-               else replace(self.seg_params, n_clusters=int(n_clusters)))
-        frame = stain_from_frame(self.model.projector, loc.T_camera_part, cam, rgb,
-                                 cloud[..., 2], self.passes, seg, self.vis_params,
-                                 palette=self.palette)
+        fused_before = list(self.fusion.grasps) if self.fusion is not None else []
+        try:
+            loc = self._fuse_grasp(loc, cam, joints or {})
+            t['localise'] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            seg = (self.seg_params if n_clusters is None
+                   else replace(self.seg_params, n_clusters=int(n_clusters)))
+            frame = stain_from_frame(self.model.projector, loc.T_camera_part, cam, rgb,
+                                     cloud[..., 2], self.passes, seg, self.vis_params,
+                                     palette=self.palette)
+        except Exception:
+            if self.fusion is not None:        # the state is unchanged on a failure
+                self.fusion.grasps = fused_before
+            raise
         if self.keep_palette and self.palette is None and len(frame.segmentation.centres) > 1:
             self.palette = frame.segmentation
         t['segment'] = time.perf_counter() - t0
@@ -165,6 +179,23 @@ class StainObserver:
         t['performance'] = time.perf_counter() - t0
         return Observation(loc, frame, perf, self.passes.copy(), self.observed.copy(),
                            stained_area(self.mesh, self.passes), first, t)
+
+    def _fuse_grasp(self, loc: LocalisationResult, cam: CameraModel,
+                    joints: dict[str, ArrayLike]) -> LocalisationResult:
+        """This view's pose replaced by the grasp fused over the views so far
+        (:mod:`grasp_fusion`) times the holder's flange pose now, when fusion is on and the
+        holder's joints are given; else the view's own pose."""
+        holder = self.robots.get('holder')
+        if self.fusion is None or holder is None or 'holder' not in joints:
+            return loc
+        T_flange = holder.fk_world(np.asarray(joints['holder'], float))
+        grasp, note = self.fusion.add(invert(T_flange) @ loc.T_world_part)
+        T_world = T_flange @ grasp
+        notes = [n for n in (loc.note, note,
+                             f'pose: grasp fused over {self.fusion.n_views} view(s)') if n]
+        return replace(loc, T_world_part=T_world,
+                       T_camera_part=invert(cam.T_world_camera) @ T_world,
+                       note='; '.join(notes))
 
     # ------------------------------------------------------------------ memory on disk
     def save_state(self, path: str, part: str = '') -> None:
