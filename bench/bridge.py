@@ -47,11 +47,9 @@ def main() -> int:
         for _ in range(args.stops):
             stops.append(bc.stop_latency(probe, rec))
             print(f"stop: {stops[-1]['result'] * 1000:.1f} ms")
-        probe.set_driver_params({'state_timeout': 0.2})
         for _ in range(args.losses):
-            losses.append(bc.state_loss(probe, proc.proc.pid))
+            losses.append(bc.state_loss(probe, proc.proc.pid, state_timeout=0.2))
             print(f"loss: {losses[-1]['detect'] * 1000:.0f} ms")
-        probe.set_driver_params({'state_timeout': 2.0})
     finally:
         stop_rig(proc, probe)
         if rclpy.ok():

@@ -140,10 +140,14 @@ def stop_latency(probe, rec: Recorder, seconds: float = 20.0) -> dict[str, float
             'reply_message': reply.message}
 
 
-def state_loss(probe, rig_pid: int, freeze: float = 1.5) -> dict[str, object]:
+def state_loss(probe, rig_pid: int, freeze: float = 1.5,
+               state_timeout: float | None = None,
+               restore_timeout: float = 2.0) -> dict[str, object]:
     """Freeze the fake robots (SIGSTOP) while the holder moves: s until the bridge aborts the
     motion, the refusal of a new command while frozen, and a command that succeeds after the
-    stream is back (SIGCONT)."""
+    stream is back (SIGCONT). ``state_timeout`` (s): set on the driver once the arm moves (set
+    before, a short one can refuse the motion itself when a loaded machine delays one joint
+    state message), and ``restore_timeout`` set again once the stream is back."""
     arm = 'holder'
     names = probe.names(arm)
     q0 = probe.settle(arm)
@@ -153,6 +157,9 @@ def state_loss(probe, rig_pid: int, freeze: float = 1.5) -> dict[str, object]:
     probe.pub_traj[arm].publish(cv.joint_trajectory_from_arrays(
         names, np.array([6.0]), target[None], stamp=stamp))
     probe.wait(lambda: np.abs(probe.positions(arm) - q0).max() > 0.003, 30, 'the arm to move')
+    if state_timeout is not None:
+        ok = probe.set_driver_params({'state_timeout': state_timeout})
+        assert ok[0].successful, ok
     pid = fake_pid(rig_pid)
     t_freeze = time.time()
     os.kill(pid, signal.SIGSTOP)
@@ -166,6 +173,8 @@ def state_loss(probe, rig_pid: int, freeze: float = 1.5) -> dict[str, object]:
     finally:
         os.kill(pid, signal.SIGCONT)
     t_cont = time.time()
+    if state_timeout is not None:
+        probe.set_driver_params({'state_timeout': restore_timeout})
 
     def fresh():
         s = probe.status
