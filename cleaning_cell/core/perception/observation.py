@@ -88,7 +88,7 @@ class StainObserver:
             on every frame as §VII does, which merges partly cleaned paint into the clean
             colour once most of the stain is gone.
         fusion: the part pose of a view is the grasp fused over the views so far
-            (:class:`GraspFusion`, perception.yaml ``localisation.fuse_views``) times the
+            (:class:`GraspFusion`, perception.yaml ``grasp_fusion``) times the
             holder's flange pose, when the holder's joints are given; None: the view's own ICP
             pose.
     """
