@@ -230,6 +230,12 @@ def cleaned(job: Job, state: dict, log: str) -> None:
     assert state['finished'] and (state['clean'] or (
         state['end_reason'].startswith('round budget spent') and seen[-1] <= 0.01 * seen[0])), (
         state['end_reason'], seen, log)
+    # each observation's evaluation from a ground truth stamped after it started (CI once
+    # ended at 91 % with the same 0.28 cm^2 seen: the restarted manager's last ground truth
+    # then was the one latched at its start, before pass 2 ended)
+    stale = [(o['round'], o['evaluation'].get('ground_truth_stale_s'))
+             for o in state['observations'] if 'ground_truth_stale_s' in o.get('evaluation', {})]
+    assert not stale, stale
     summary = json.loads((job.tmp / 'report' / 'summary.json').read_text())
     assert summary['true_stained_area_removed_fraction'] >= 0.95, summary
     # the ground truth now (latched, re-published by a restarted driver)

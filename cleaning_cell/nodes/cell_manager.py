@@ -63,6 +63,11 @@ class JobInterruptedError(Exception):
     resumes from the job folder when the coordinator starts again."""
 
 
+def stamp_ns(msg) -> int:
+    """A stamped message's header stamp, ns."""
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
 class Latest:
     """The latest message of a topic and how many arrived, with a wait for the next one."""
 
@@ -100,6 +105,7 @@ class DdsCell:
                                                          for _ in range(3))
         self.gt_stain, self.gt_pose = Latest(self.cond), Latest(self.cond)
         self._seen_pose: np.ndarray | None = None     # (4, 4) the last part/pose observed
+        self._observe_started: int | None = None     # ns (ROS clock), the last observe call
         self.results: dict[str, dict] = {}
         self.abort = threading.Event()
         for topic, typ, cb in (('stain/patches', PointCloud2, self.patches),
@@ -331,6 +337,7 @@ class DdsCell:
         def counts():
             with self.cond:
                 return self.patches.count, self.perf.count, self.pose.count
+        self._observe_started = self.node.get_clock().now().nanoseconds
         res, n = self.call_node(self.observe_client, 'perception/observe', self.service_timeout,
                                 'perception', 'part/pose', prepare=counts)
         if not res.success:
@@ -430,13 +437,25 @@ class DdsCell:
                 'planning_time': plan.get('planning_time', 0.0),
                 'free_planning_time': sum(c.get('planning_time', 0.0) for c in cmds)}
 
-    def evaluate(self) -> dict:
-        """Evaluation only: the sim's ground-truth stain (triangles with >= half a layer)."""
-        msg = self.gt_stain.msg
-        if msg is None:
-            return {}
+    def evaluate(self, timeout: float = 5.0) -> dict:
+        """Evaluation only: the sim's ground-truth stain (triangles with >= half a layer),
+        from a message stamped after the last observation started (the sim re-publishes it
+        every ``ground_truth_period``; waits up to ``timeout`` s for one, else takes the
+        latest and records how old it is as ``ground_truth_stale_s``)."""
+        since = self._observe_started
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            if self.gt_stain.msg is None:         # no simulator: no ground truth
+                return {}
+            while (since is not None and time.monotonic() < deadline
+                   and stamp_ns(self.gt_stain.msg) < since):
+                self.cond.wait(0.1)
+            msg = self.gt_stain.msg
+        out_of_date = (since - stamp_ns(msg)) * 1e-9 if since is not None else 0.0
         f = cv.fields_from_pointcloud2(msg, ['triangle_id', 'passes'])
         out = {'ground_truth_passes': np.asarray(f['passes'], float)}
+        if out_of_date > 0:
+            out['ground_truth_stale_s'] = round(out_of_date, 3)
         true_pose = self.gt_pose.msg
         if true_pose is not None and self._seen_pose is not None:
             T_true, T_seen = cv.matrix_from_pose(true_pose.pose), self._seen_pose

@@ -107,6 +107,9 @@ class SimDriver(DriverCommands, Node):
             self.create_timer(1.0 / cam_rate, self.publish_frame)
         self._init_commands('sim_driver', ARMS)
         self.publish_ground_truth()
+        gt_period = float(self.get_parameter('ground_truth_period').value)
+        if gt_period > 0:
+            self.create_timer(gt_period, lambda: self.publish_ground_truth(force=True))
         self.get_logger().info(
             f'sim cell ready: part with {len(self.sim.stain.thickness)} triangles, '
             f'{int((self.sim.stain.thickness > 0).sum())} stained')
@@ -141,6 +144,12 @@ class SimDriver(DriverCommands, Node):
         for arm in ARMS:
             self._declare(f'{arm}.joint_prefix', cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
                           d(description=f'{arm} joint names are <prefix>1..7', read_only=True))
+        self._declare('ground_truth_period', 1.0, d(
+            description='evaluation only: s between re-publications of ground_truth/* even '
+                        'when nothing changed (a reader that missed one catches up; 0: only '
+                        'on a change)' + fixed, type=ParameterType.PARAMETER_DOUBLE,
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
         self._declare_process_parameters()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -318,10 +327,11 @@ class SimDriver(DriverCommands, Node):
                             f'{float(self._paint.max(initial=0.0)):.2e} m thickest')
         return response
 
-    def publish_ground_truth(self) -> None:
-        """Evaluation only: stain thickness per triangle and the true part pose."""
+    def publish_ground_truth(self, force: bool = False) -> None:
+        """Evaluation only: stain thickness per triangle and the true part pose, stamped now
+        (when they changed, or ``force``: the periodic re-publication)."""
         with self._gt_lock:
-            if not self._gt_dirty:
+            if not (self._gt_dirty or force):
                 return
             self._gt_dirty = False
         stamp = self.get_clock().now().to_msg()

@@ -39,3 +39,15 @@ def test_ground_truth_stain_and_part_pose(driver):
     flange = cv.matrix_from_pose(probe.tcp['holder'].pose)
     np.testing.assert_allclose(cv.matrix_from_pose(probe.part_pose.pose), flange @ grasp,
                                atol=1e-5)
+
+
+def test_ground_truth_is_republished_with_a_fresh_stamp(driver):
+    """ground_truth_period (1 s): a reader that missed a change catches up; the cell_manager's
+    evaluation takes the first message stamped after its observation started."""
+    _, probe = driver
+    got = []
+    probe.node.create_subscription(PointCloud2, 'ground_truth/stain', got.append, LATCHED)
+    probe.wait(lambda: len(got) >= 4, 10, 'four ground_truth/stain messages')
+    stamps = [cv.seconds_from_stamp(m.header.stamp) for m in got[1:4]]   # got[0]: latched
+    gaps = np.diff(stamps)
+    assert (gaps > 0.5).all() and (gaps < 2.0).all(), stamps
