@@ -231,8 +231,8 @@ def cleaned(job: Job, state: dict, log: str) -> None:
         state['end_reason'].startswith('round budget spent') and seen[-1] <= 0.01 * seen[0])), (
         state['end_reason'], seen, log)
     # each observation's evaluation from a ground truth stamped after it started (CI once
-    # ended at 91 % with the same 0.28 cm^2 seen: the restarted manager's last ground truth
-    # then was the one latched at its start, before pass 2 ended)
+    # ended at 91 % with the same 0.28 cm^2 seen as every local run, most likely evaluated from
+    # the ground truth the restarted manager got latched at its start, before pass 2 ended)
     stale = [(o['round'], o['evaluation'].get('ground_truth_stale_s'))
              for o in state['observations'] if 'ground_truth_stale_s' in o.get('evaluation', {})]
     assert not stale, stale
