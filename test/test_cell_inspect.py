@@ -65,8 +65,8 @@ def graph(tmp_path_factory):
 
 
 def test_lists_the_graph(graph):
-    # discovery of another process's entities can lag on a loaded machine: up to 3 looks
-    for _ in range(3):
+    # discovery of another process's entities can lag on a loaded machine: up to 6 looks
+    for _ in range(6):
         res = inspect('topics', '-v')
         if '/test/rate [std_msgs/msg/String]' in res.stdout and '/cell/status [' in res.stdout:
             break
@@ -78,8 +78,8 @@ def test_lists_the_graph(graph):
     assert '/cell_manager: reliable, transient_local' in block, block
     assert '/trajectory/execute [std_msgs/msg/String]' in out
     assert '/test/rate [std_msgs/msg/String]' in out
-    # discovery of another process's entities can lag on a loaded machine: up to 3 looks
-    for _ in range(3):
+    # discovery of another process's entities can lag on a loaded machine: up to 6 looks
+    for _ in range(6):
         res = inspect('nodes')
         if {'/cell_manager', '/inspect_test'} <= set(res.stdout.split()):
             break

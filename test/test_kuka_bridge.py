@@ -10,6 +10,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -126,12 +127,24 @@ def _bad_path(probe, problem: str):
     return times, poses
 
 
+def still(probe, arm: str, tol: float = 1e-4, timeout: float = 20.0) -> np.ndarray:
+    """The arm's joint positions once it has stopped (two settles 0.2 s apart within ``tol``
+    rad; the rig's first motion can still be converging on a loaded machine: CI once saw
+    joint 7 of the holder 4e-3 rad from its end when the test began)."""
+    prev, deadline = probe.settle(arm, 0.2), time.monotonic() + timeout
+    while True:
+        now = probe.settle(arm, 0.2)
+        if np.abs(now - prev).max() <= tol or time.monotonic() > deadline:
+            return now
+        prev = now
+
+
 @pytest.mark.parametrize('problem,reason', [('NaN', 'nan'), ('too fast', 'm/s'),
                                             ('off the part', 'off the part'),
                                             ('one pose', 'at least 2 poses')])
 def test_bad_contact_path_is_refused_and_the_bridge_keeps_running(rig, problem, reason):
     proc, probe, _ = rig
-    before = {a: probe.settle(a, 0.2) for a in ARMS}
+    before = {a: still(probe, a) for a in ARMS}
     times, poses = _bad_path(probe, problem)
     if problem == 'NaN':         # a message the probe's own conversion would refuse to make
         stamp = probe.stamp()

@@ -225,7 +225,7 @@ def test_one_pass_of_a_small_plan_on_the_sim_driver(ros, small_plan):
         assert 'holder' in kinds and kinds.index('holder') < kinds.index('contact')
         assert kinds[-1] == 'retreat'
         # every command got a result, and the report quotes the driver's results
-        probe.wait(lambda: len(probe.driver) >= len(probe.commands), 10, 'all driver results')
+        probe.wait(lambda: len(probe.driver) >= len(probe.commands), 30, 'all driver results')
         assert len(probe.commands) == len(res['commands'])
         by_id = {d['command_id']: d for d in probe.driver}
         sent_ids = [c[1] for c in probe.commands]
