@@ -15,7 +15,7 @@
 #     stain: {n_faces: 500, n_blobs: 3, max_passes: 3, seed: 1}
 #     observation_views: 1
 
-demo_part: demo_bowl                 # the built-in part of the main job
+demo_part: demo_bowl_rim             # the built-in part of the main job (3 setups)
 
 parts:
   sine:                              # 1600 x 1600 x 500 mm
@@ -42,7 +42,7 @@ parts:
     max_face_area: 1.5e-4
     stain: {n_faces: 4400, n_blobs: 3, max_passes: 3, seed: 14}
 
-  demo_bowl:                         # the main job's demo: the 4 mm-wall shell, 20 spots
+  demo_bowl:                         # the 4 mm-wall shell, 20 spots inside and out: 2 setups
     # The shell of demo_bowl_splatter (inside = demo_bowl_single's mesh, faces 0..15727) with a
     # stain of 20 spots of ~50 triangles (1000 in all, 1..3 passes), inside and outside: the
     # holder shows the part to the camera in 3 views (cell.yaml observation.views) and the
@@ -62,13 +62,14 @@ parts:
     max_face_area: 1.0e-5
     stain: {n_faces: 1000, n_blobs: 20, max_passes: 3, seed: 0}
 
-  demo_bowl_rim:                     # the shell with 20 placed spots along the rim: 3 setups
+  demo_bowl_rim:                     # the main job's demo: 20 placed spots along the rim, 3 setups
     # The demo_bowl shell with a stain of 20 spots of 50 triangles placed (stain.centres) where
     # no two part poses reach them all: 14 on the outer wall (13 high, under the rim) and 6 on
     # the inner wall just under the rim, all round the bowl. Chosen greedily over the fine-uniform setup grid of planner.yaml's
     # space (every pose's reach tested on the spots' triangles): the planner plans 3 setups
-    # (proved optimal over its candidates). Execution does not yet clean it: near the rim the
-    # driver stops contact paths whose tool side touches the rim band (issue 11's note).
+    # (proved optimal over its candidates); the holder presents the part in all three. Near the
+    # rim the wall's two sides lie within one tool footprint: raster islands and normals keep
+    # each side apart (core/geometry/mesh.py corner_normals, core/paths/raster.py).
     generator: demo_bowl_shell
     observation_views: 3
     params:

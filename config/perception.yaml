@@ -39,7 +39,7 @@ localisation:
 # pass planner's tool-side and arm collision checks, which the biased pose happened to pass
 # (README, "Grasp fusion").
 grasp_fusion:
-  enabled: false
+  enabled: true
   slip_distance: 0.01          # m; a view farther than this from the mean restarts it (the part
   slip_angle_deg: 3.0          #   moved in the gripper); deg, the same for the rotation
 

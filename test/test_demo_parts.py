@@ -41,8 +41,8 @@ def plan(prepared):
     return planner, result, time.perf_counter() - t0
 
 
-def test_the_job_runs_the_multi_setup_demo():
-    assert demo_part_name() == MULTI
+def test_the_job_runs_the_three_setup_rim_demo():
+    assert demo_part_name() == RIM
 
 
 def test_multi_demo_stain_size_passes_and_seed(parts):

@@ -54,9 +54,13 @@ def test_no_view_and_bad_tolerances_are_refused():
         GraspFusion(slip_distance=0.0)
 
 
-def test_config_off_by_default_and_on_with_its_tolerances(tmp_path):
-    assert grasp_fusion_from_config(load_config('perception.yaml')) is None
+def test_config_on_by_default_off_on_request_and_its_tolerances(tmp_path):
+    fus = grasp_fusion_from_config(load_config('perception.yaml'))
+    assert fus is not None and fus.slip_distance == 0.01
+    assert fus.slip_angle == pytest.approx(math.radians(3.0))
     f = tmp_path / 'perception.yaml'
+    f.write_text('grasp_fusion: {enabled: false}\n')
+    assert grasp_fusion_from_config(load_config(f)) is None
     f.write_text('grasp_fusion: {enabled: true, slip_distance: 0.02, slip_angle_deg: 6.0}\n')
     fus = grasp_fusion_from_config(load_config(f))
     assert fus.slip_distance == 0.02 and fus.slip_angle == pytest.approx(math.radians(6.0))

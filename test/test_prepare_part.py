@@ -177,7 +177,7 @@ def test_build_part_overrides_and_names():
     assert part_names() == ['concave_bowl', 'demo_bowl', 'demo_bowl_rim', 'demo_bowl_single',
                             'demo_bowl_splatter', 'elliptic_dome', 'hyperboloid', 'saddle_panel',
                             'schwefel', 'sine', 'test_coupon']
-    assert demo_part_name() == 'demo_bowl'
+    assert demo_part_name() == 'demo_bowl_rim'
     p = build_part('schwefel', stain_faces=4000, seed=9, max_face_area=6e-4)
     assert p.mesh.face_areas.max() <= 6e-4
     assert (p.stain > 0).sum() == 4000

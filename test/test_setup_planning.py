@@ -296,3 +296,35 @@ def test_refuted_patches_leave_their_setup_in_every_later_plan():
         assert not np.isin(bigger.patch_ids[third.assignment == pos], refuted).any()
     with pytest.raises(ValueError, match='setup 99 is not a setup of the last plan'):
         planner.refute(99, refuted)
+
+
+def test_a_refuted_pair_survives_a_resampling_to_more_candidates():
+    """Refuted on a small patch set (few candidates), then a bigger one is planned (sampled
+    again, more candidates): the refuted pair is re-applied to the new samples and their view.
+    (The rim demo once crashed here, 'index 10 is out of bounds for axis 0 with size 4': the
+    re-application also wrote into the last plan's view, 4 rows, with the new samples' rows;
+    the view is now dropped first. This small case does not reach a row past the old view.)"""
+    plate = Plate()
+    space = default_space(make_transform((-0.5, -0.5, 0.0)))
+    settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
+                               descent='CA_XY', descent_step=0.1, fine_step=0.1,
+                               fine_step_angle=math.pi / 4)
+    planner = SetupPlanner(space, COST, settings, DownReach(), np.eye(4))
+    small = np.zeros(plate.n_faces, dtype=np.int64)
+    small[:2] = 1
+    first = planner.plan(part_from_stain(plate, small))
+    n_small = len(planner.candidates.samples)
+    sample0 = first.samples[0].copy()
+    assert planner.refute(0, [0]) == 1
+    passes = np.zeros(plate.n_faces, dtype=np.int64)
+    passes[::3] = 1
+    passes[:2] = 1
+    bigger = part_from_stain(plate, passes)
+    plan = planner.plan(bigger)
+    assert len(planner.candidates.samples) > n_small
+    row = [k for k, s in enumerate(planner.candidates.samples) if np.allclose(s, sample0)]
+    col = int(np.searchsorted(bigger.patch_ids, 0))
+    assert all(not planner.candidates.cover[k, col] for k in row)
+    for pos, s in enumerate(plan.samples):
+        if np.allclose(s, sample0):
+            assert 0 not in bigger.patch_ids[plan.assignment == pos]

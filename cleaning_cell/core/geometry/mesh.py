@@ -21,6 +21,7 @@ import scipy.sparse.csgraph
 MESH_EXTENSIONS = ('.stl', '.obj', '.ply')
 MAX_DIAGONAL = 5.0       # m: a bigger bounding-box diagonal means the file is in millimetres
 MIN_EXTENT = 0.01        # m: a smaller largest extent means the file is not in metres
+CREASE_COS = 0.5        # faces meeting at a sharper angle than 60 deg do not share smooth normals
 DEGENERATE_REL_AREA = 1e-12  # a face smaller than this times diagonal^2 has zero area
 
 
@@ -104,6 +105,31 @@ class PartMesh:
             np.add.at(acc, self.faces[:, k], self._cross)
         norm = np.linalg.norm(acc, axis=1, keepdims=True)
         return _frozen(np.divide(acc, norm, out=np.zeros_like(acc), where=norm > 0))
+
+    @cached_property
+    def corner_normals(self) -> np.ndarray:
+        """(F, 3, 3) unit smooth normal of each face corner: the area-weighted mean of the
+        normals of the faces round that vertex within 60 deg (``CREASE_COS``) of this face's.
+        Equal to :attr:`vertex_normals` on a smooth surface; at a crease (the rim of a thin
+        wall) each side keeps its own normal instead of the average across the edge."""
+        F = self.n_faces
+        if F == 0:
+            return _frozen(np.zeros((0, 3, 3)))
+        inc = scipy.sparse.csr_matrix(
+            (np.ones(3 * F), (self.faces.reshape(-1), np.repeat(np.arange(F), 3))),
+            shape=(self.n_vertices, F))
+        v = self.faces.reshape(-1)                              # corner c = 3 f + k
+        counts = np.diff(inc.indptr)[v]
+        corner = np.repeat(np.arange(3 * F), counts)
+        start = np.repeat(inc.indptr[v] - np.cumsum(counts) + counts, counts)
+        g = inc.indices[np.arange(len(corner)) + start]
+        nf = self.face_normals
+        keep = np.einsum('ij,ij->i', nf[corner // 3], nf[g]) >= CREASE_COS
+        acc = np.zeros((3 * F, 3))
+        np.add.at(acc, corner[keep], self._cross[g[keep]])
+        norm = np.linalg.norm(acc, axis=1, keepdims=True)
+        out = np.divide(acc, norm, out=np.repeat(nf, 3, axis=0), where=norm > 0)
+        return _frozen(out.reshape(F, 3, 3))
 
     @cached_property
     def _edge_table(self) -> tuple[np.ndarray, np.ndarray]:

@@ -19,10 +19,8 @@ from numpy.typing import NDArray
 from cleaning_cell.core.geometry.transforms import invert
 from cleaning_cell.core.job.ports import Arms, CommandResult, FreeMotion, FreeMotions
 from cleaning_cell.core.paths.joint_path import PathIk, retime_start, time_path
-from cleaning_cell.core.paths.pass_planner import Motion, PassPlan, PassPlanner
+from cleaning_cell.core.paths.pass_planner import LIFT_MARGIN, Motion, PassPlan, PassPlanner
 
-#: rad kept inside the joint limits by the lifts into and out of contact
-LIFT_MARGIN = float(np.radians(1.0))
 #: how a command result the driver's loss ended starts: the pass stops there (nothing else is
 #: tried on a driver that is gone; the coordinator runs the pass again when it is back)
 DRIVER_LOST = 'driver lost'
@@ -285,7 +283,7 @@ class PassExecutor:
             if self.cancelled():
                 aborted = 'cancelled'
                 break
-            q_pre, first = self._pre_contact(m)
+            q_pre, first = self._pre_contact(m, None if lead is None else lead.q[-1])
             if q_pre is None:
                 log.append(CommandRecord('approach', COMMANDS['cleaner'], 'refused',
                                          'no IK solution clearance above the segment start'))
@@ -356,21 +354,20 @@ class PassExecutor:
         """m of travel a move right after a contact path may keep face contact (lift-off)."""
         return self.planner.settings.clearance + 0.01
 
-    def _pre_contact(self, m: Motion, max_trim: float = 0.3) -> tuple[NDArray | None, int]:
+    def _pre_contact(self, m: Motion, q_lead: NDArray | None = None, max_trim: float = 0.3
+                     ) -> tuple[NDArray | None, int]:
         """(q (7,), k): the cleaner ``clearance`` above the contact's pose k (where the driver's
         contact command starts its straight approach), seeded from the planned contact joints;
         k = 0 when the first pose allows it (reachable, and clear at the free moves' margin:
         the free move ends there), else the first of the segment's first ``max_trim`` poses
-        that does ((None, 0): none)."""
-        p = self.planner
+        that does ((None, 0): none). ``q_lead`` (7,): the end of the plan's lead-in (approach
+        or transit), the planner's own solution above the segment start, tried first."""
         q_holder = self.arms.joint_positions('holder')
         for k in range(0, max(1, int(len(m.q) * max_trim)) + 1):
             if k > len(m.q) - 2:
                 break
-            T = m.T_world_tool[k].copy()
-            T[:3, 3] -= p.settings.clearance * T[:3, 2]
-            q, _, _, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T, m.q[k],
-                                              iterations=200 if k == 0 else 100)
+            q, ok = self.planner.lift_joints(m.T_world_tool[k], m.q[k], 200 if k == 0 else 100,
+                                             q_lead if k == 0 else None)
             if ok and self.motions.path_valid('cleaner', q[None], q_holder)[0]:
                 return q, k
         return None, 0
@@ -379,14 +376,10 @@ class PassExecutor:
         """How many of the segment's poses to send so that the driver's retract (``clearance``
         back along the tool axis from the last one) is clear: all when it is, else the segment
         shortened from its end by up to ``max_trim`` of its poses (0: none found)."""
-        p, s = self.planner, self.planner.settings
         q_holder = self.arms.joint_positions('holder')
         n = len(m.q)
         for k in range(n, max(1, int(n * (1 - max_trim))) - 1, -1):
-            T = m.T_world_tool[k - 1].copy()
-            T[:3, 3] -= s.clearance * T[:3, 2]
-            q_up, _, _, ok = self._lift_ik.solve(invert(p.cleaner.T_world_base) @ T,
-                                                 m.q[k - 1], iterations=100)
+            q_up, ok = self.planner.lift_joints(m.T_world_tool[k - 1], m.q[k - 1])
             if ok and self.motions.path_valid('cleaner', np.vstack([m.q[k - 1], q_up]),
                                               q_holder, self._lift)[0]:
                 return k

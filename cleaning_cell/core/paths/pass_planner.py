@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,6 +49,16 @@ from cleaning_cell.core.paths.tool_path import (
 )
 
 MOTION_KINDS = ('approach', 'contact', 'transit', 'retreat')
+#: rad kept inside the joint limits by the lifts into and out of contact (``clearance`` along
+#: the tool axis): the contact itself keeps the planner's margin
+LIFT_MARGIN = float(np.radians(1.0))
+#: rad: the most any joint may differ between a contact's end joints and the lift above it.
+#: The driver's contact command tracks the path from where the lift left the arm; a lift on
+#: another IK branch (seen: 2.1 rad away) runs the whole contact on that branch, which the
+#: planner never checked (the arm then hit the part or the holder)
+LIFT_BRANCH = 0.5
+#: the most of a contact piece's poses dropped from either end to find a lift
+LIFT_TRIM = 0.3
 
 
 @dataclass(frozen=True)
@@ -203,6 +213,7 @@ class PassPlanner:
                               else None)
         self.projector = SurfaceProjector(mesh)
         self.ik = PathIk(cleaner, self.settings.track)
+        self._lift_ik = PathIk(cleaner, replace(self.settings.track, limit_margin=LIFT_MARGIN))
         self._centroid_tree = cKDTree(mesh.face_centroids)
         self._vertex_tree = cKDTree(mesh.vertices)
         self._T_base_world = invert(cleaner.T_world_base)
@@ -346,7 +357,15 @@ class PassPlanner:
                                            s.min_segment_length)
             if dropped.size:
                 failed.append(seg.points[dropped])
-            for i, j in ranges:
+            for i0, j0 in ranges:
+                T_piece = T_wp @ seg.frames[i0:j0]
+                i, j = self.lift_range(T_piece, track.q[i0:j0])
+                if j - i < 2:
+                    failed.append(seg.points[i0:j0])
+                    continue
+                i, j = i0 + i, i0 + j
+                if i > i0 or j < j0:
+                    failed.append(np.concatenate([seg.points[i0:i], seg.points[j:j0]]))
                 piece = seg.sub(i, j)
                 q = track.q[i:j]
                 T_w = T_wp @ piece.frames
@@ -354,6 +373,55 @@ class PassPlanner:
                 contacts.append(Motion('contact', q, times, T_w, piece))
                 q_prev = q[-1]
         return contacts, failed
+
+    def lift_joints(self, T_world_tool: NDArray, q_contact: NDArray, iterations: int = 100,
+                    q_hint: NDArray | None = None, steps: int = 6) -> tuple[NDArray, bool]:
+        """(q (nq,), found): the cleaner ``clearance`` back along the tool axis from the
+        contact pose T_world_tool (4, 4) whose joints are q_contact (nq,), where a driver's
+        contact command starts (and ends) its straight leg along the axis. Solved from
+        ``q_hint`` (the plan's joints there, if given), from q_contact, then in ``steps`` equal
+        steps along the axis each seeded from the last (near a joint limit the damped solver
+        does not converge over the whole clearance at once). Within ``LIFT_MARGIN`` of the
+        limits; a solution more than ``LIFT_BRANCH`` from q_contact in any joint (another IK
+        branch) does not count."""
+        to_base = self._T_base_world
+        clearance = self.settings.clearance
+        q_contact = np.asarray(q_contact, float)
+
+        def lifted(frac: float) -> NDArray:
+            T = np.array(T_world_tool, float)
+            T[:3, 3] -= clearance * frac * T[:3, 2]
+            return to_base @ T
+
+        for seed in ([] if q_hint is None else [np.asarray(q_hint, float)]) + [q_contact]:
+            q, _, _, ok = self._lift_ik.solve(lifted(1.0), seed, iterations=iterations)
+            if ok and np.abs(q - q_contact).max() <= LIFT_BRANCH:
+                return q, True
+        q = q_contact
+        for k in range(1, steps + 1):
+            q, _, _, ok = self._lift_ik.solve(lifted(k / steps), q, iterations=100)
+            if not ok:
+                return q, False
+        return q, bool(np.abs(q - q_contact).max() <= LIFT_BRANCH)
+
+    def lift_range(self, T_world: NDArray, q: NDArray, max_trim: float = LIFT_TRIM
+                   ) -> tuple[int, int]:
+        """[i, j): the part of a contact piece (poses T_world (N, 4, 4), joints q (N, nq))
+        with a lift above its first and its last pose (:meth:`lift_joints`, the arm clear
+        there by ``contact_valid``), dropping up to ``max_trim`` of its poses from either end;
+        (0, 0) when there is none."""
+        n = len(q)
+        trim = max(1, int(n * max_trim))
+
+        def ok(k: int) -> bool:
+            q_up, found = self.lift_joints(T_world[k], q[k])
+            return found and (self.contact_valid is None or bool(self.contact_valid(q_up)))
+
+        i = next((k for k in range(0, min(trim, n - 2) + 1) if ok(k)), None)
+        if i is None:
+            return 0, 0
+        j = next((k for k in range(n, max(i + 2, n - trim) - 1, -1) if ok(k - 1)), None)
+        return (i, j) if j is not None else (0, 0)
 
     def tool_side_clear(self, frames: NDArray[np.float64]) -> NDArray[np.bool_]:
         """(N,) True where the tool body at the tool frames (N, 4, 4) (part frame, z into the

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import CREASE_COS, PartMesh
 
 DIRECTIONS = ('principal', 'cross', 'fixed')
 
@@ -120,10 +120,17 @@ class RasterLine:
 
 # --------------------------------------------------------------------------- islands, direction
 
+#: cos of the largest angle between the normals of two faces of one island (60 deg): a sharper
+#: crease (the rim of a thin wall between its band and its sides) splits the island, since one
+#: raster line cannot follow the surface round it with the tool square to it
+SAME_SIDE_COS = CREASE_COS
+
+
 def islands(mesh: PartMesh, face_ids: ArrayLike, gap: float = 0.0
             ) -> list[NDArray[np.int64]]:
-    """Connected components of a face set, largest first: faces sharing an edge, and (with
-    ``gap`` > 0, m) faces whose centroids are closer than ``gap`` with normals within 60 deg.
+    """Connected components of a face set, largest first: faces sharing an edge with normals
+    within 60 deg (``SAME_SIDE_COS``), and (with ``gap`` > 0, m) faces whose centroids are
+    closer than ``gap`` with normals within 60 deg.
 
     Returns a list of (k,) sorted int64 id arrays; ties keep the order of their smallest id.
     """
@@ -133,11 +140,16 @@ def islands(mesh: PartMesh, face_ids: ArrayLike, gap: float = 0.0
     if ids.min() < 0 or ids.max() >= mesh.n_faces:
         raise ValueError(f'face ids must be in [0, {mesh.n_faces}) for mesh {mesh.name!r}, got '
                          f'[{int(ids.min())}, {int(ids.max())}]')
-    sub = mesh.face_adjacency_matrix[ids][:, ids]
+    nrm = mesh.face_normals[ids]
+    sub = mesh.face_adjacency_matrix[ids][:, ids].tocoo()
+    smooth = np.einsum('ij,ij->i', nrm[sub.row], nrm[sub.col]) >= SAME_SIDE_COS
+    sub = scipy.sparse.coo_matrix((np.ones(int(smooth.sum())), (sub.row[smooth],
+                                                                 sub.col[smooth])),
+                                  shape=sub.shape).tocsr()
     if gap > 0 and ids.size > 1:
         pairs = cKDTree(mesh.face_centroids[ids]).query_pairs(gap, output_type='ndarray')
-        nrm = mesh.face_normals[ids]
-        pairs = pairs[np.einsum('ij,ij->i', nrm[pairs[:, 0]], nrm[pairs[:, 1]]) >= 0.5]
+        pairs = pairs[np.einsum('ij,ij->i', nrm[pairs[:, 0]], nrm[pairs[:, 1]])
+                      >= SAME_SIDE_COS]
         near = scipy.sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
                                        shape=sub.shape)
         sub = sub + near.tocsr()
@@ -263,10 +275,20 @@ def slice_faces(mesh: PartMesh, face_ids: ArrayLike, plane_normal: ArrayLike,
     t = np.clip((c[node_plane] - da) / (db - da), 0.0, 1.0)[:, None]
     va, vb = mesh.vertices[e[:, 0]], mesh.vertices[e[:, 1]]
     pts = va + t * (vb - va)
-    vn = mesh.vertex_normals
-    nrm = vn[e[:, 0]] * (1.0 - t) + vn[e[:, 1]] * t
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
     seg_face = ids[rows]
+    # node normals: the cut faces' corner normals (smooth within a side, kept apart at a
+    # crease) interpolated along the crossed edge, averaged over the node's one or two faces
+    cn = mesh.corner_normals[seg_face]                          # (K, 3 corners, 3)
+    fv = mesh.faces[seg_face]                                   # (K, 3)
+    nrm = np.zeros((len(nodes), 3))
+    for j in range(2):
+        node = inv[:, j]
+        a, b = e[node, 0], e[node, 1]
+        ka = np.argmax(fv == a[:, None], axis=1)
+        kb = np.argmax(fv == b[:, None], axis=1)
+        r_ = np.arange(len(fv))
+        np.add.at(nrm, node, cn[r_, ka] * (1.0 - t[node]) + cn[r_, kb] * t[node])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
     # chain: each node has at most two segments (a manifold edge has at most two faces)
     n_nodes = len(nodes)
     nbr = np.full((n_nodes, 2), -1, np.int64)
@@ -435,9 +457,16 @@ def raster_island(mesh: PartMesh, island_ids: NDArray[np.int64], settings: Raste
     unit = 2 ** refine_levels
 
     def domain_of(face_ids: NDArray) -> NDArray:
+        """The faces to cut: the island's and those within a footprint of them on the same
+        side (normals within 60 deg of the near island face's; the other side of a wall
+        thinner than the footprint is in reach too)."""
         near = tree_all.query_ball_point(mesh.face_centroids[face_ids],
                                          r + settings.waypoint_spacing)
-        return np.unique(np.concatenate([face_ids] + [np.asarray(x, np.int64) for x in near]))
+        own = np.repeat(face_ids, [len(x) for x in near])
+        cand = np.concatenate([np.asarray(x, np.int64) for x in near])
+        same = (np.einsum('ij,ij->i', mesh.face_normals[cand], mesh.face_normals[own])
+                >= SAME_SIDE_COS)
+        return np.unique(np.concatenate([face_ids, cand[same]]))
 
     keys = np.arange(n_planes) * unit
     lines = _cut_lines(mesh, domain_of(ids), n, c0 + keys * spacing / unit, keys,

@@ -17,7 +17,7 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from cleaning_cell.core.geometry.mesh import PartMesh
+from cleaning_cell.core.geometry.mesh import CREASE_COS, PartMesh
 from cleaning_cell.core.paths.raster import RasterLine
 
 # --------------------------------------------------------------------------- the surface
@@ -31,7 +31,8 @@ class SurfaceProjector:
         self.scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh.to_open3d()))
 
     def project(self, points: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
-        """Closest mesh points (N, 3), smooth outward normals (N, 3) and face ids (N,) int64."""
+        """Closest mesh points (N, 3), smooth outward normals (N, 3) (the face's corner normals,
+        so a point at a crease takes its own side's) and face ids (N,) int64."""
         p = np.asarray(points, float).reshape(-1, 3)
         if len(p) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
@@ -41,7 +42,7 @@ class SurfaceProjector:
         tri = self.mesh.faces[face]
         w = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)  # barycentric
         q = np.einsum('nk,nkd->nd', w, self.mesh.vertices[tri])
-        n = np.einsum('nk,nkd->nd', w, self.mesh.vertex_normals[tri])
+        n = np.einsum('nk,nkd->nd', w, self.mesh.corner_normals[face])   # crease-aware
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return q, n, face
 
@@ -224,10 +225,20 @@ def footprint_normals(mesh: PartMesh, points: ArrayLike, radius: float,
                       fallback: ArrayLike | None = None) -> NDArray[np.float64]:
     """(N, 3) unit area-weighted mean outward normal of the faces whose centroid lies within
     ``radius`` of each point: the surface the tool disc sits on. Points with no face in reach
-    take ``fallback`` (N, 3) (default: the normal of the nearest face)."""
+    take ``fallback`` (N, 3) (default: the normal of the nearest face).
+
+    With ``fallback`` (the normals of the faces under the points), only faces on the same side
+    as it count (normal within 60 deg of it, ``CREASE_COS``): on a wall thinner than ``radius``
+    the faces of its other side lie in reach too, and their opposite normals would cancel the
+    mean (a spot just under a 4 mm rim then got a normal 80 deg off its face)."""
     p = np.asarray(points, float).reshape(-1, 3)
     tree = centroid_tree if centroid_tree is not None else cKDTree(mesh.face_centroids)
     pairs = cKDTree(p).sparse_distance_matrix(tree, radius, output_type='ndarray')
+    if fallback is not None:
+        own = np.asarray(fallback, float).reshape(-1, 3)
+        same = (np.einsum('ij,ij->i', mesh.face_normals[pairs['j']], own[pairs['i']])
+                >= CREASE_COS)
+        pairs = pairs[same]
     acc = np.zeros((len(p), 3))
     w = mesh.face_areas[pairs['j']][:, None] * mesh.face_normals[pairs['j']]
     np.add.at(acc, pairs['i'], w)
@@ -249,12 +260,17 @@ def finish_segment(seg: ContactSegment, mesh: PartMesh, normal_window: int,
     """Set the segment's tool axes and frames (in place; returns the segment).
 
     The reference normal of a waypoint is the mean normal under the tool footprint
-    (:func:`footprint_normals`); the commanded normal is that, averaged over ``normal_window``
-    waypoints and kept within ``max_tilt`` rad of the reference.
+    (:func:`footprint_normals`) kept within ``max_tilt`` rad of the surface normal at the
+    waypoint (where the footprint overhangs a rim, the faces beyond the edge tilt the mean);
+    the commanded normal is that, averaged over ``normal_window`` waypoints and kept within
+    ``max_tilt`` rad of both the reference and the waypoint's surface normal.
     """
-    ref = footprint_normals(mesh, seg.points, footprint_radius, centroid_tree, seg.normals)
+    local = seg.normals
+    ref = clamp_to_cone(footprint_normals(mesh, seg.points, footprint_radius, centroid_tree,
+                                          local), local, max_tilt)
     seg.reference = ref
-    seg.normals = clamp_to_cone(smooth_normals(ref, normal_window), ref, max_tilt)
+    seg.normals = clamp_to_cone(clamp_to_cone(smooth_normals(ref, normal_window), ref, max_tilt),
+                                local, max_tilt)
     seg.frames = tool_frames(seg.points, seg.normals, seg.sweep, seg.link)
     return seg
 

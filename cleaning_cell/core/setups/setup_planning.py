@@ -598,6 +598,9 @@ class SetupPlanner:
                                       'setups evaluated')
             self.sampling_time = time.perf_counter() - t0
             self._full, self._mesh, self._ids = full, part.mesh, ids.copy()
+            # the last plan's view belongs to the old samples (its rows are not these): the
+            # view of the new ones is made below, from the cover with the drops applied
+            self.candidates = None
             for sample, faces in self._refuted:       # what execution refuted stays refuted
                 self._drop(sample, faces)
         cols = np.searchsorted(self._ids, ids) if self._ids.size else np.zeros(0, np.int64)
