@@ -261,15 +261,20 @@ def test_the_pipeline_plans_and_replans_a_part():
                                                              part.passes[done]))
 
 
-def test_refuted_patches_leave_their_setup_in_every_later_plan():
-    """The pass planner found no contact path over some patches of setup 1: the next plan (a
-    replan, and one after a re-sampling) never gives them to that setup again."""
+def plate_planner() -> tuple:
+    """A plate and a hierarchical-sampling SetupPlanner over it (the refutation tests)."""
     plate = Plate()
     space = default_space(make_transform((-0.5, -0.5, 0.0)))
     settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
                                descent='CA_XY', descent_step=0.1, fine_step=0.1,
                                fine_step_angle=math.pi / 4)
-    planner = SetupPlanner(space, COST, settings, DownReach(), np.eye(4))
+    return plate, SetupPlanner(space, COST, settings, DownReach(), np.eye(4))
+
+
+def test_refuted_patches_leave_their_setup_in_every_later_plan():
+    """The pass planner found no contact path over some patches of setup 1: the next plan (a
+    replan, and one after a re-sampling) never gives them to that setup again."""
+    plate, planner = plate_planner()
     passes = np.zeros(plate.n_faces, dtype=np.int64)
     passes[::3] = 1
     part = part_from_stain(plate, passes)
@@ -304,12 +309,7 @@ def test_a_refuted_pair_survives_a_resampling_to_more_candidates():
     (The rim demo once crashed here, 'index 10 is out of bounds for axis 0 with size 4': the
     re-application also wrote into the last plan's view, 4 rows, with the new samples' rows;
     the view is now dropped first. This small case does not reach a row past the old view.)"""
-    plate = Plate()
-    space = default_space(make_transform((-0.5, -0.5, 0.0)))
-    settings = PlannerSettings(sampler='hierarchical', coarse_counts=(3, 3, 4),
-                               descent='CA_XY', descent_step=0.1, fine_step=0.1,
-                               fine_step_angle=math.pi / 4)
-    planner = SetupPlanner(space, COST, settings, DownReach(), np.eye(4))
+    plate, planner = plate_planner()
     small = np.zeros(plate.n_faces, dtype=np.int64)
     small[:2] = 1
     first = planner.plan(part_from_stain(plate, small))
