@@ -225,9 +225,12 @@ def test_demo_job_recording_reads_back(tmp_path):
         frames = ({mk.header.frame_id for mk in m.markers if mk.action != 3}   # 3: DELETEALL
                   if cls.endswith('MarkerArray') else {m.header.frame_id})
         assert frames == {'world'}, (topic, frames)
-    stain = [mk for mk in last['/stain/markers'].markers if mk.ns == 'stain_passes'
-             and mk.action == 0]
-    assert stain and len(stain[0].colors) == len(stain[0].points) > 0
+    # the stain as seen at each observation: triangles at first; the last one may show none
+    # (demo_bowl_single comes clean in its one round)
+    seen = [[mk for mk in m.markers if mk.ns == 'stain_passes' and mk.action == 0]
+            for _t, _ty, _ts, m in read_messages(mcap, ['/stain/markers'])]
+    assert seen and all(st and len(st[0].colors) == len(st[0].points) for st in seen), seen
+    assert len(seen[0][0].points) > 0
 
 
 def test_message_definitions_are_rosbag2s_ros2msg():
