@@ -130,6 +130,8 @@ class DdsCell:
         self.cancel_client = node.create_client(Trigger, 'trajectory_generator/cancel',
                                                 callback_group=group)
         self.stop_client = node.create_client(Trigger, 'driver/stop', callback_group=group)
+        self.gt_client = node.create_client(Trigger, 'ground_truth/publish',
+                                            callback_group=group)
         self.request_timeout = 900.0
         self.service_timeout = 60.0
         self.restart_timeout = 60.0       # s to wait for a node that died under a call
@@ -439,15 +441,20 @@ class DdsCell:
 
     def evaluate(self, timeout: float = 5.0) -> dict:
         """Evaluation only: the sim's ground-truth stain (triangles with >= half a layer),
-        from a message stamped after the last observation started (the sim re-publishes it
-        every ``ground_truth_period``; waits up to ``timeout`` s for one, else takes the
-        latest and records how old it is as ``ground_truth_stale_s``)."""
+        from a message stamped after the last observation started: when the latest is older,
+        the sim is asked to publish it again (``ground_truth/publish``) and up to ``timeout`` s
+        are given for it; else the latest is taken and how old it is recorded as
+        ``ground_truth_stale_s``."""
         since = self._observe_started
         deadline = time.monotonic() + timeout
         with self.cond:
             if self.gt_stain.msg is None:         # no simulator: no ground truth
                 return {}
-            while (since is not None and time.monotonic() < deadline
+            fresh = since is None or stamp_ns(self.gt_stain.msg) >= since
+        if not fresh and self.gt_client.service_is_ready():
+            self.gt_client.call_async(Trigger.Request())
+        with self.cond:
+            while (not fresh and time.monotonic() < deadline
                    and stamp_ns(self.gt_stain.msg) < since):
                 self.cond.wait(0.1)
             msg = self.gt_stain.msg

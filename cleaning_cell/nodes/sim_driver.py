@@ -110,6 +110,9 @@ class SimDriver(DriverCommands, Node):
         gt_period = float(self.get_parameter('ground_truth_period').value)
         if gt_period > 0:
             self.create_timer(gt_period, lambda: self.publish_ground_truth(force=True))
+        # evaluation only: publish ground_truth/* now, stamped now (the cell_manager asks
+        # before it evaluates an observation, so its copy is not an old latched one)
+        self.create_service(Trigger, f'{GROUND_TRUTH}/publish', self.on_publish_ground_truth)
         self.get_logger().info(
             f'sim cell ready: part with {len(self.sim.stain.thickness)} triangles, '
             f'{int((self.sim.stain.thickness > 0).sum())} stained')
@@ -144,10 +147,11 @@ class SimDriver(DriverCommands, Node):
         for arm in ARMS:
             self._declare(f'{arm}.joint_prefix', cell_cfg.get_str(f'robots.{arm}.joint_prefix'),
                           d(description=f'{arm} joint names are <prefix>1..7', read_only=True))
-        self._declare('ground_truth_period', 1.0, d(
+        self._declare('ground_truth_period', 0.0, d(
             description='evaluation only: s between re-publications of ground_truth/* even '
-                        'when nothing changed (a reader that missed one catches up; 0: only '
-                        'on a change)' + fixed, type=ParameterType.PARAMETER_DOUBLE,
+                        'when nothing changed (0: on a change and on ground_truth/publish; '
+                        'the stain cloud is 12 bytes a triangle)' + fixed,
+            type=ParameterType.PARAMETER_DOUBLE,
             read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
         self._declare_process_parameters()
@@ -325,6 +329,12 @@ class SimDriver(DriverCommands, Node):
         response.success = True
         response.message = (f'repainted: {int((self._paint > 0).sum())} triangles, '
                             f'{float(self._paint.max(initial=0.0)):.2e} m thickest')
+        return response
+
+    def on_publish_ground_truth(self, request, response):
+        """``ground_truth/publish`` (evaluation only): the ground truth again, stamped now."""
+        self.publish_ground_truth(force=True)
+        response.success, response.message = True, 'ground truth published'
         return response
 
     def publish_ground_truth(self, force: bool = False) -> None:

@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 from sensor_msgs.msg import PointCloud2  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from cleaning_cell import conversions as cv  # noqa: E402
 from cleaning_cell.config import load_config  # noqa: E402
@@ -41,13 +42,20 @@ def test_ground_truth_stain_and_part_pose(driver):
                                atol=1e-5)
 
 
-def test_ground_truth_is_republished_with_a_fresh_stamp(driver):
-    """ground_truth_period (1 s): a reader that missed a change catches up; the cell_manager's
-    evaluation takes the first message stamped after its observation started."""
+def test_ground_truth_publish_sends_it_again_stamped_now(driver):
+    """ground_truth/publish: the cell_manager asks for it before it evaluates an observation,
+    so its copy is not the one latched when it (re)started."""
     _, probe = driver
     got = []
     probe.node.create_subscription(PointCloud2, 'ground_truth/stain', got.append, LATCHED)
-    probe.wait(lambda: len(got) >= 4, 10, 'four ground_truth/stain messages')
-    stamps = [cv.seconds_from_stamp(m.header.stamp) for m in got[1:4]]   # got[0]: latched
-    gaps = np.diff(stamps)
-    assert (gaps > 0.5).all() and (gaps < 2.0).all(), stamps
+    probe.wait(lambda: got, 10, 'the latched ground_truth/stain')
+    client = probe.node.create_client(Trigger, 'ground_truth/publish')
+    probe.wait(client.service_is_ready, 10, 'ground_truth/publish')
+    t0 = probe.node.get_clock().now().nanoseconds * 1e-9
+    n = len(got)
+    future = client.call_async(Trigger.Request())
+    probe.wait(lambda: future.done() and len(got) > n, 10, 'a fresh ground_truth/stain')
+    assert future.result().success
+    assert cv.seconds_from_stamp(got[-1].header.stamp) >= t0
+    np.testing.assert_array_equal(cv.fields_from_pointcloud2(got[-1])['triangle_id'],
+                                  cv.fields_from_pointcloud2(got[0])['triangle_id'])
