@@ -85,7 +85,7 @@ def test_lists_the_graph(graph):
             break
     assert res.returncode == 0 and {'/cell_manager', '/inspect_test'} <= set(
         res.stdout.split()), res.stdout + res.stderr
-    for _ in range(3):
+    for _ in range(6):             # discovery can lag on a loaded machine
         res = inspect('services')
         if ('/test/ping [std_srvs/srv/Trigger]' in res.stdout
                 and '/cell_manager/start_job [std_srvs/srv/Trigger]' in res.stdout):

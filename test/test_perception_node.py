@@ -250,11 +250,12 @@ def test_observe_against_the_sim_driver():
                  'perception/observe', spin)
         assert perception.alive(), perception.output()
         result = None
-        for _ in range(3):        # the driver may still be starting its camera service
-            future = observe.call_async(Trigger.Request())
+        for _ in range(3):        # the driver may still be starting its camera service, or
+            future = observe.call_async(Trigger.Request())    # slow to answer under load
             wait_for(future.done, 60, 'the observe response', spin)
             result = future.result()
-            if result.success or 'not available' not in result.message:
+            if result.success or not ('not available' in result.message
+                                      or 'did not answer' in result.message):
                 break
         assert result.success, result.message + '\n' + perception.output()
         wait_for(lambda: {'stain/patches', 'ground_truth/stain', 'ground_truth/part_pose',

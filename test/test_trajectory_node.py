@@ -7,6 +7,7 @@ answers every command with a driver/result (refusing the command number ``refuse
 """
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -215,7 +216,15 @@ def test_one_pass_of_a_small_plan_on_the_sim_driver(ros, small_plan):
         setups, assignment = plan_messages(mesh, T, ids)
         probe.pub_setups.publish(setups)
         probe.pub_assign.publish(assignment)
-        res = probe.request(timeout=240.0, setup_index=0, **{'pass': 1})
+        # the latched plan can reach a starting generator after the request does (CI, loaded):
+        # it refuses with 'no plan yet'; ask again once it has had time to arrive
+        for _ in range(10):
+            res = probe.request(timeout=240.0, setup_index=0, **{'pass': 1})
+            if not res['reason'].startswith('no plan yet'):
+                break
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                probe.spin()
         assert res['outcome'] == 'succeeded', (res['reason'], gen.output()[-3000:])
         assert res['schema'] == 'cleaning_cell/trajectory_result' and res['version'] == 1
         assert any(r['request_id'] == res['request_id'] and r['outcome'] == 'accepted'

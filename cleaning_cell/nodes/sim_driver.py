@@ -112,7 +112,7 @@ class SimDriver(DriverCommands, Node):
             self.create_timer(gt_period, lambda: self.publish_ground_truth(force=True))
         # evaluation only: publish ground_truth/* now, stamped now (the cell_manager asks
         # before it evaluates an observation, so its copy is not an old latched one)
-        self.create_service(Trigger, f'{GROUND_TRUTH}/publish', self.on_publish_ground_truth)
+        self.create_service(Trigger, 'ground_truth/publish', self.on_publish_ground_truth)
         self.get_logger().info(
             f'sim cell ready: part with {len(self.sim.stain.thickness)} triangles, '
             f'{int((self.sim.stain.thickness > 0).sum())} stained')
