@@ -235,6 +235,7 @@ class InProcessCell:
         if pp.unreachable_ids.size:     # the next plan gives them to another setup
             self.planner.refute(setup_index, pp.unreachable_ids)
         out = self.executor.run(pp, proc)
+        self.observer.add_swept(self.passes_planner.swept_ids(out.swept_paths), request_id)
         d = out.as_dict()
         d.update(n_targets=int(pp.target_ids.size), coverage=float(pp.coverage.coverage),
                  segments=pp.n_segments, planning_time=pp.planning_time)

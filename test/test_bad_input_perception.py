@@ -60,7 +60,7 @@ def graph(tmp_path_factory):
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     proc = NodeProcess('cleaning_cell.nodes.perception', [     # integers for float parameters
-        '--ros-args', '-p', f'mesh_file:={path}', '-p', 'capture_timeout:=3',
+        '--ros-args', '-p', f'mesh_file:={path}', '-p', 'capture_timeout:=20',
         '-p', 'frame_timeout:=15']).start()
     try:
         wait_for(lambda: cam.observe.service_is_ready() or not proc.alive(), 60,
@@ -95,8 +95,8 @@ def _params(cam):
 def test_bad_frames_and_n_clusters(graph):
     cam, proc, mesh = graph
     set_one, get = _params(cam)
-    v = get('capture_timeout')                    # -p capture_timeout:=3 taken as 3.0
-    assert v.type == 3 and v.double_value == 3.0
+    v = get('capture_timeout')                    # -p capture_timeout:=20 taken as 20.0
+    assert v.type == 3 and v.double_value == 20.0
     camera = camera_from_config()
     cell = load_config('cell.yaml')
     T_flange_part = make_transform(cell.get_vector('grasp.xyz', 3),

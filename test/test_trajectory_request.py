@@ -2,6 +2,7 @@
 ROS: what is refused and why, and the result's fields."""
 import json
 
+import numpy as np
 import pytest
 
 from cleaning_cell.nodes.trajectory_request import (
@@ -37,4 +38,6 @@ def test_good_requests_and_their_result():
     assert doc == {'schema': RESULT_SCHEMA, 'version': SCHEMA_VERSION, 'request_id': 'r1',
                    'action': 'pass', 'setup_index': 0, 'pass': 1, 'outcome': 'refused',
                    'reason': 'busy', 'holder_moved': False, 'duration': 1.2346, 'commands': [],
-                   'plan': None}
+                   'plan': None, 'swept_patch_ids': []}
+    doc = result_document(req, 'succeeded', '', swept_ids=np.array([4, 9]))
+    assert doc['swept_patch_ids'] == [4, 9] and json.loads(json.dumps(doc)) == doc

@@ -3,6 +3,7 @@ the stain and publish the pose, the per-triangle stain map, C_p and a debug imag
 """
 from __future__ import annotations
 
+import json
 import os
 import threading
 import time
@@ -21,6 +22,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from cleaning_cell import conversions as conv
@@ -31,7 +33,7 @@ from cleaning_cell.core.perception.localisation import LocalisationError
 from cleaning_cell.core.perception.observation import ObserverStateError
 from cleaning_cell.core.perception.stain_segmentation import SegmentationError, overlay
 from cleaning_cell.nodes.node_main import run_node
-from cleaning_cell.qos import LATCHED, SENSOR
+from cleaning_cell.qos import COMMAND, LATCHED, SENSOR
 from cleaning_cell.settings.perception import stain_observer
 
 OPTICAL_FRAME = 'camera_color_optical_frame'
@@ -135,6 +137,10 @@ class PerceptionNode(Node):
                                      callback_group=group)
         self.capture_client = self.create_client(Trigger, 'camera/capture',
                                                  callback_group=group)
+        # what the tool swept in each pass: the memory of triangles out of view (dead reckoning)
+        self._memory_lock = threading.Lock()
+        self.create_subscription(String, 'trajectory/result', self.on_trajectory_result,
+                                 COMMAND, callback_group=group)
         self.pub_pose = self.create_publisher(PoseStamped, 'part/pose', LATCHED)
         self.pub_patches = self.create_publisher(PointCloud2, 'stain/patches', LATCHED)
         self.pub_perf = self.create_publisher(DiagnosticStatus, 'cleaning/performance',
@@ -320,14 +326,11 @@ class PerceptionNode(Node):
         self.observer.arm_radius = float(self.get_parameter('arm_radius').value)
         t['convert'] = time.perf_counter() - t0
 
-        obs = self.observer.observe(rgb, cloud, camera, prior, joints, self._n_clusters())
-        t.update(obs.timings)
-        if self._state_file:                # the memory on disk before anything is published
+        with self._memory_lock:
+            obs = self.observer.observe(rgb, cloud, camera, prior, joints, self._n_clusters())
+            t.update(obs.timings)
             t0 = time.perf_counter()
-            try:
-                self.observer.save_state(self._state_file, self.mesh.name)
-            except OSError as exc:
-                self.get_logger().error(f'state file {self._state_file}: write failed: {exc}')
+            self._save_state()              # the memory on disk before anything is published
             t['state'] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -349,9 +352,39 @@ class PerceptionNode(Node):
                f'{" (from prior)" if loc.used_prior else ""}; {n_seen} '
                f'triangles observed, {n_stained} stained ({area * 1e4:.1f} cm^2); '
                f'C_p {perf.c_p:.4f}')
+        if obs.reckoned:
+            msg += (f'; {obs.reckoned} stained triangles out of view counted down by the '
+                    f'passes the tool swept over them')
         if loc.note:
             msg += f'; {loc.note}'
         return True, msg
+
+    def _save_state(self) -> None:
+        if not self._state_file:
+            return
+        try:
+            self.observer.save_state(self._state_file, self.mesh.name)
+        except OSError as exc:
+            self.get_logger().error(f'state file {self._state_file}: write failed: {exc}')
+
+    def on_trajectory_result(self, msg: String) -> None:
+        """A pass's final result: its ``swept_patch_ids`` (the triangles the tool swept) are
+        counted once per request id, for the triangles out of view at the next observation."""
+        try:
+            doc = json.loads(msg.data)
+        except ValueError:
+            return                          # the generator's documents are JSON; not ours
+        if (not isinstance(doc, dict) or doc.get('action', 'pass') != 'pass'
+                or doc.get('outcome') in ('accepted', 'refused')
+                or not doc.get('swept_patch_ids')):
+            return
+        try:
+            with self._memory_lock:
+                if self.observer.add_swept(doc['swept_patch_ids'], str(doc.get('request_id', ''))):
+                    self._save_state()
+        except (ValueError, TypeError) as exc:
+            self.get_logger().warn(f'trajectory/result {doc.get("request_id")!r}: '
+                                   f'swept_patch_ids ignored: {exc}')
 
     def _patches_msg(self, stamp) -> PointCloud2:
         """stain/patches: one point per stained triangle (frame ``part``)."""

@@ -358,6 +358,7 @@ class TrajectoryGenerator(Node):
         t0 = time.monotonic()
         action = req.get('action', 'pass')
         plan = None
+        swept: list[int] = []
         holder_moved = False
         commands: list[dict] = []
         first: list = []            # a restarted generator's move home before its first pass
@@ -395,6 +396,7 @@ class TrajectoryGenerator(Node):
                     out = self.executor_.run(plan, proc)
                     commands += [c.as_dict() for c in out.commands]
                     outcome, reason = out.outcome, out.reason
+                    swept = self.planner.swept_ids(out.swept_paths).tolist()
         except DriverLostError as exc:      # no joint states: the driver is gone
             outcome, reason = 'aborted', str(exc)
         except Exception as exc:  # a bug must not kill the node: report it
@@ -404,7 +406,7 @@ class TrajectoryGenerator(Node):
         commands = [c.as_dict() for c in first] + commands
         try:
             self._reply(req, outcome, reason, plan, commands, holder_moved,
-                        time.monotonic() - t0, final=True)
+                        time.monotonic() - t0, final=True, swept=swept)
         except Exception:  # noqa: BLE001 - the node went away under a request still waiting
             if not self.arms.closing.is_set():
                 raise
@@ -511,8 +513,9 @@ class TrajectoryGenerator(Node):
 
     def _reply(self, req: dict, outcome: str, reason: str, plan: PassPlan | None = None,
                commands: list | None = None, holder_moved: bool = False,
-               duration: float = 0.0, final: bool = False) -> None:
-        doc = result_document(req, outcome, reason, plan, commands, holder_moved, duration)
+               duration: float = 0.0, final: bool = False, swept: list | None = None) -> None:
+        doc = result_document(req, outcome, reason, plan, commands, holder_moved, duration,
+                              swept)
         text = json.dumps(doc)
         if final:
             with self._lock:

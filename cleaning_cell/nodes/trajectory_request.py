@@ -24,8 +24,12 @@ again, never executed twice. Result (``trajectory/result``, String, JSON)::
      "plan": {"target_patches": 120, "contact_segments": 2, "repositioning_moves": 1,
               "contact_time": 20.1, "repositioning_time": 14.2, "coverage": 1.0,
               "target_area_m2": 0.001, "overlap_m2": 0.0004, "unreachable_patch_ids": [],
-              "uncovered_patch_ids": [], "planning_time": 0.2, "notes": []}}
+              "uncovered_patch_ids": [], "planning_time": 0.2, "notes": []},
+     "swept_patch_ids": [12, 13, 40]}
 
+``swept_patch_ids``: the triangles the tool footprint swept along the contact segments that ran
+to their end (one pass over each): perception counts a stained triangle it does not see at the
+next observation down by one pass per sweep instead of keeping its stale count.
 ``partial``: some motion failed and the pass went on after recovering (the reasons are listed).
 
 A pass request may carry ``"process": {"speed": 0.02, ...}`` (process.yaml keys, any subset):
@@ -35,6 +39,7 @@ the driver would refuse or a normal force over the part's limit refuses the requ
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 
 from cleaning_cell.core.paths.pass_planner import PassPlan
 
@@ -109,7 +114,7 @@ def plan_summary(plan: PassPlan) -> dict:
 
 def result_document(req: dict, outcome: str, reason: str, plan: PassPlan | None = None,
                     commands: list | None = None, holder_moved: bool = False,
-                    duration: float = 0.0) -> dict:
+                    duration: float = 0.0, swept_ids: Sequence[int] | None = None) -> dict:
     """The result of request ``req`` (schema above)."""
     return {'schema': RESULT_SCHEMA, 'version': SCHEMA_VERSION,
             'request_id': str(req.get('request_id', '')),
@@ -117,4 +122,5 @@ def result_document(req: dict, outcome: str, reason: str, plan: PassPlan | None 
             'setup_index': req.get('setup_index'), 'pass': req.get('pass'),
             'outcome': outcome, 'reason': reason, 'holder_moved': holder_moved,
             'duration': round(duration, 4), 'commands': commands or [],
-            'plan': plan_summary(plan) if plan is not None else None}
+            'plan': plan_summary(plan) if plan is not None else None,
+            'swept_patch_ids': [] if swept_ids is None else [int(i) for i in swept_ids]}

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from cleaning_cell.core.geometry.transforms import invert
+from cleaning_cell.core.geometry.transforms import apply, invert
 from cleaning_cell.core.job.ports import Arms, CommandResult, FreeMotion, FreeMotions
 from cleaning_cell.core.paths.joint_path import PathIk, retime_start, time_path
 from cleaning_cell.core.paths.pass_planner import LIFT_MARGIN, Motion, PassPlan, PassPlanner
@@ -74,6 +74,10 @@ class PassOutcome:
     peak_force: float = 0.0
     duration: float = 0.0
     free_planning_time: float = 0.0
+    #: the tool paths of the contact segments that ran to their end, each (N, 3) m in the part
+    #: frame (the commanded TCP positions): what the tool swept, for the stain memory of
+    #: triangles the camera does not see next time (not in :meth:`as_dict`)
+    swept_paths: list[NDArray[np.float64]] = field(default_factory=list)
 
     @property
     def stops(self) -> dict[str, int]:
@@ -82,7 +86,8 @@ class PassOutcome:
                             if c.outcome != 'succeeded'))
 
     def as_dict(self) -> dict:
-        d = asdict(self)
+        d = asdict(replace(self, swept_paths=[]))
+        del d['swept_paths']
         d['stops'] = self.stops
         return d
 
@@ -276,6 +281,7 @@ class PassExecutor:
         contact_time = peak = 0.0
         aborted = ''
         lead: Motion | None = None
+        swept: list[NDArray[np.float64]] = []
         for m in plan.motions:
             if m.kind != 'contact':
                 lead = m
@@ -317,6 +323,8 @@ class PassExecutor:
             peak = max(peak, res.peak_force)
             log.append(CommandRecord('contact', COMMANDS['contact'], res.outcome, res.reason,
                                      res.duration, res.peak_force, contact_time=ct))
+            if res.ok:
+                swept.append(apply(invert(plan.T_world_part), m.T_world_tool[:n_keep, :3, 3]))
             after_contact = True
             lost = not res.ok
             if lost:
@@ -338,7 +346,7 @@ class PassExecutor:
                            + ([f'... {len(reasons) - 4} more'] if len(reasons) > 4 else []))
         return PassOutcome(plan.setup_index, plan.pass_number, outcome, reason, log,
                            contact_time, peak, time.monotonic() - t0,
-                           sum(c.planning_time for c in log))
+                           sum(c.planning_time for c in log), swept)
 
     def _after_failure(self, res: CommandResult, log: list) -> str:
         """After a failed motion: '' to go on with the pass (recovered, or nothing moved), or

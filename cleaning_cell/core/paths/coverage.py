@@ -98,6 +98,15 @@ def footprint_visits(mesh: PartMesh, paths: Sequence[ArrayLike], radius: float,
     return visits
 
 
+def swept_triangles(mesh: PartMesh, paths: Sequence[ArrayLike], radius: float,
+                    centroid_tree: cKDTree | None = None) -> NDArray[np.int64]:
+    """(S,) int64 sorted ids of the triangles the footprint (``radius`` m) visited at least
+    once along ``paths`` (each (N, 3) m, mesh frame): one pass over each, however many times
+    its raster lines overlap there."""
+    return np.flatnonzero(footprint_visits(mesh, paths, radius,
+                                           centroid_tree=centroid_tree) > 0).astype(np.int64)
+
+
 def coverage_report(mesh: PartMesh, target_ids: ArrayLike, paths: Sequence[ArrayLike],
                     radius: float, sample_spacing: float | None = None,
                     centroid_tree: cKDTree | None = None) -> CoverageReport:

@@ -23,7 +23,7 @@ from cleaning_cell.core.geometry.mesh import PartMesh
 from cleaning_cell.core.geometry.transforms import invert
 from cleaning_cell.core.kinematics.ik import IkResult
 from cleaning_cell.core.kinematics.robots import RobotModel
-from cleaning_cell.core.paths.coverage import CoverageReport, coverage_report
+from cleaning_cell.core.paths.coverage import CoverageReport, coverage_report, swept_triangles
 from cleaning_cell.core.paths.joint_path import (
     PathIk,
     TrackSettings,
@@ -373,6 +373,12 @@ class PassPlanner:
                 contacts.append(Motion('contact', q, times, T_w, piece))
                 q_prev = q[-1]
         return contacts, failed
+
+    def swept_ids(self, paths: list[NDArray]) -> NDArray[np.int64]:
+        """(S,) ids of the triangles the tool footprint swept along ``paths`` (each (N, 3) m,
+        part frame: :attr:`PassOutcome.swept_paths`)."""
+        return swept_triangles(self.mesh, paths, self.settings.raster.footprint_radius,
+                               self._centroid_tree)
 
     def lift_joints(self, T_world_tool: NDArray, q_contact: NDArray, iterations: int = 100,
                     q_hint: NDArray | None = None, steps: int = 6) -> tuple[NDArray, bool]:

@@ -39,6 +39,8 @@ from cleaning_cell.files import atomic_write
 
 STATE_SCHEMA = 'cleaning_cell/observer_state'
 STATE_VERSION = 1
+#: request ids of counted sweeps kept (a re-sent result is recognised among them)
+SWEPT_KEYS = 1000
 
 
 class ObserverStateError(ValueError):
@@ -58,6 +60,8 @@ class Observation:
         stained_area: m^2 of triangles with passes > 0.
         first: no previous observation to compare with.
         timings: s per step ('localise', 'segment', 'performance').
+        reckoned: stained triangles not seen in this view whose passes were counted down by
+            the tool's sweeps since the last observation (:meth:`StainObserver.add_swept`).
     """
 
     localisation: LocalisationResult
@@ -68,6 +72,7 @@ class Observation:
     stained_area: float
     first: bool
     timings: dict = field(default_factory=dict)
+    reckoned: int = 0
 
     @property
     def T_world_part(self) -> NDArray[np.float64]:
@@ -114,6 +119,29 @@ class StainObserver:
         self.model = part_model(mesh, loc_params)
         self.passes: NDArray[np.int64] | None = None
         self.observed = np.zeros(mesh.n_faces, bool)
+        #: (F,) passes the tool swept over each triangle since the last observation
+        self.swept = np.zeros(mesh.n_faces, np.int64)
+        #: the keys (request ids) of the sweeps counted, the latest SWEPT_KEYS
+        self.swept_keys: list[str] = []
+
+    def add_swept(self, ids: ArrayLike, key: str = '') -> bool:
+        """One pass of the tool over each triangle of ``ids`` (S,) int (a pass's
+        ``swept_patch_ids``): at the next observation a stained triangle the camera does not
+        see counts these passes off its remembered passes (dead reckoning, the planner's own
+        model: a pass takes one level off), so a triangle at the edge of visibility does not
+        keep a stale count for ever. ``key``: the pass's request id; a key already counted is
+        not counted again (a result re-sent): False then. Raises ValueError for an id off the
+        mesh."""
+        if key and key in self.swept_keys:
+            return False
+        ids = np.unique(np.asarray(ids, np.int64).reshape(-1))
+        if ids.size and (ids[0] < 0 or ids[-1] >= self.mesh.n_faces):
+            raise ValueError(f'swept triangle ids must be in [0, {self.mesh.n_faces}), got '
+                             f'{int(ids[0]) if ids[0] < 0 else int(ids[-1])}')
+        self.swept[ids] += 1
+        if key:
+            self.swept_keys = [*self.swept_keys, key][-SWEPT_KEYS:]
+        return True
 
     def prior_from_flange(self, T_world_flange: ArrayLike) -> NDArray[np.float64]:
         """Prior part pose from the holder's flange pose (4, 4) and the grasp."""
@@ -154,8 +182,10 @@ class StainObserver:
             t0 = time.perf_counter()
             seg = (self.seg_params if n_clusters is None
                    else replace(self.seg_params, n_clusters=int(n_clusters)))
+            remembered = (None if self.passes is None
+                          else np.maximum(self.passes - self.swept, 0))
             frame = stain_from_frame(self.model.projector, loc.T_camera_part, cam, rgb,
-                                     cloud[..., 2], self.passes, seg, self.vis_params,
+                                     cloud[..., 2], remembered, seg, self.vis_params,
                                      palette=self.palette)
         except Exception:
             if self.fusion is not None:        # the state is unchanged on a failure
@@ -174,11 +204,14 @@ class StainObserver:
         perf = cleaning_performance(stain_image_from_triangles(view.triangle_ids, before) & region,
                                     stain_image_from_triangles(view.triangle_ids, est.passes)
                                     & region, region)
+        reckoned = 0 if first else int(((before > 0) & (self.swept > 0)
+                                         & ~np.asarray(est.observed, bool)).sum())
         self.passes = np.asarray(est.passes).astype(np.int64)
         self.observed = np.asarray(est.observed, bool)
+        self.swept[:] = 0
         t['performance'] = time.perf_counter() - t0
         return Observation(loc, frame, perf, self.passes.copy(), self.observed.copy(),
-                           stained_area(self.mesh, self.passes), first, t)
+                           stained_area(self.mesh, self.passes), first, t, reckoned)
 
     def _fuse_grasp(self, loc: LocalisationResult, cam: CameraModel,
                     joints: dict[str, ArrayLike]) -> LocalisationResult:
@@ -200,8 +233,9 @@ class StainObserver:
     # ------------------------------------------------------------------ memory on disk
     def save_state(self, path: str, part: str = '') -> None:
         """Write what the next observation needs from the earlier ones (the first view's
-        palette, the per-triangle passes and observed flags) to ``path`` (.npz), atomically
-        (temp file, fsync, rename). ``part``: the part's name, checked by :meth:`load_state`."""
+        palette, the per-triangle passes, observed flags, sweeps since) to ``path`` (.npz),
+        atomically (temp file, fsync, rename). ``part``: the part's name, checked by
+        :meth:`load_state`."""
         folder = os.path.dirname(os.path.abspath(path))
         os.makedirs(folder, exist_ok=True)
         pal = self.palette
@@ -211,6 +245,8 @@ class StainObserver:
                 'passes': (self.passes if self.passes is not None
                            else np.zeros(self.mesh.n_faces, np.int64)),
                 'observed': self.observed,
+                'swept': self.swept,
+                'swept_keys': np.array(self.swept_keys, dtype=str),
                 'has_palette': np.array(pal is not None),
                 'palette_centres': (np.asarray(pal.centres, float) if pal is not None
                                     else np.zeros((0, 3))),
@@ -240,6 +276,10 @@ class StainObserver:
             raise ObserverStateError(f'{path}: per-triangle arrays do not have {n} entries')
         self.passes = d['passes'].astype(np.int64) if bool(d['has_passes']) else None
         self.observed = d['observed'].astype(bool)
+        swept = d.get('swept')          # (files written before it had none: no sweeps)
+        self.swept = (np.zeros(n, np.int64) if swept is None or swept.shape != (n,)
+                      else swept.astype(np.int64))
+        self.swept_keys = [str(k) for k in d.get('swept_keys', np.zeros(0, str))]
         self.palette = None
         if bool(d['has_palette']):
             self.palette = Segmentation(np.zeros((0, 0), np.int16),
