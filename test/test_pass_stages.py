@@ -81,3 +81,25 @@ def test_bad_pipelines_are_refused_naming_the_field():
             settings_from_config(Config(data, 'mine.yaml'), load_config('cell.yaml'))
     with pytest.raises(ValueError, match=r"unknown pass stage\(s\) \['polish'\]"):
         make_pipeline(['polish'])
+
+
+def test_touch_ups_and_dabs_run_when_the_raster_planned_nothing(bowl):
+    # a pass whose patches are all too small for a raster line (min_segment_length) gets no
+    # raster contact; its touch-ups and dabs start from the arm's start (they used to need a
+    # raster contact first: 'nothing of the pass is reachable', and the job lost a round: the
+    # rim demo's last round, 10 rim triangles, so). The raster left out stands for it here.
+    mesh, target, cleaner = bowl
+    picks = target[::40]
+    settings = settings_from_config()
+    no_raster = dataclasses.replace(settings, pipeline=('none', 'touch_up', 'dabs',
+                                                        'repositioning'))
+    p = pass_planner(mesh, cleaner, no_raster).plan_pass(T_BOWL, picks, 1, holder=None)
+    assert p.contacts and p.coverage.coverage >= 0.99, p.notes
+    assert p.notes[0].startswith('touch-up (cross): ') and p.notes[0].endswith(
+        f' over {picks.size} uncovered patches'), p.notes
+    only_dabs = dataclasses.replace(settings, pipeline=('none', 'none', 'dabs',
+                                                        'repositioning'))
+    d = pass_planner(mesh, cleaner, only_dabs).plan_pass(T_BOWL, picks, 1, holder=None)
+    assert d.contacts and all(m.segment.is_dab for m in d.contacts), d.notes
+    assert d.notes[0] == f'touch-up: {len(d.contacts)} dab(s) over {picks.size} uncovered ' \
+        'patches', d.notes

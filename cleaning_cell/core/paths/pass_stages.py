@@ -42,6 +42,12 @@ class PassDraft:
     notes: list[str] = field(default_factory=list)
     motions: list = field(default_factory=list)
 
+    @property
+    def q_last(self) -> NDArray[np.float64]:
+        """(nq,) where the arm is after the contacts so far (``q0`` before any): a pass whose
+        patches are all too small for a raster line starts its touch-ups and dabs from there."""
+        return self.contacts[-1].q[-1] if self.contacts else self.q0
+
     def add_touch_up(self, more: list, failed: list[NDArray[np.float64]], label: str,
                      n_uncovered: int) -> None:
         """Add a touch-up's contacts ``more`` with a note (``label``: 'touch-up (cross):
@@ -91,13 +97,11 @@ class TouchUpStage:
     def run(self, planner: Any, draft: PassDraft) -> None:
         s = planner.settings
         for direction in ('cross', s.raster.direction)[:s.touch_up_rounds]:
-            if not draft.contacts:
-                break
             cov = draft_coverage(planner, draft)
             if cov.uncovered_ids.size == 0:
                 break
             more, failed2 = planner._contact_motions(
-                cov.uncovered_ids, draft.T_wp, draft.contacts[-1].q[-1],
+                cov.uncovered_ids, draft.T_wp, draft.q_last,
                 replace(s.raster, direction=direction))
             draft.add_touch_up(more, failed2, f'touch-up ({direction}): {{n}} segment(s)',
                                cov.uncovered_ids.size)
@@ -108,12 +112,11 @@ class DabStage:
     ``max_dabs``."""
 
     def run(self, planner: Any, draft: PassDraft) -> None:
-        if not (draft.contacts and planner.settings.max_dabs > 0):
+        if planner.settings.max_dabs <= 0:
             return
         cov = draft_coverage(planner, draft)
         if cov.uncovered_ids.size:
-            more, failed2 = planner._dab_motions(cov.uncovered_ids, draft.T_wp,
-                                                 draft.contacts[-1].q[-1])
+            more, failed2 = planner._dab_motions(cov.uncovered_ids, draft.T_wp, draft.q_last)
             draft.add_touch_up(more, failed2, 'touch-up: {n} dab(s)', cov.uncovered_ids.size)
 
 
