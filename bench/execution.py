@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.report import machine, markdown_table, write_section  # noqa: E402
 
-PARTS = ('demo_bowl', 'demo_bowl_single', 'saddle_panel', 'elliptic_dome')
+PARTS = ('demo_bowl_rim', 'demo_bowl', 'demo_bowl_single', 'saddle_panel', 'elliptic_dome')
 GRAPH_PART = 'demo_bowl_single'
 PAPER_RATE = 0.167          # cm^2/s, the paper's physical cell
 

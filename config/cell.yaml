@@ -77,8 +77,9 @@ motion_planning:                     # free-space repositioning moves (core/moti
 observation:                         # where the holder shows the part to the camera
   # holder joint configurations (rad), one per view; the first is robots.holder.home (the
   # opening of the demo bowl to the camera), the others turn its outside to the camera (the
-  # first three views together see 96 % of the demo bowl shell's triangles). A part uses the
-  # first parts.yaml `observation_views` of them (default 1); perception fuses the views.
+  # first three views together see 96 % of the demo bowl shell's triangles, all four 98.9 %).
+  # A part uses the first parts.yaml `observation_views` of them (default 1); perception fuses
+  # the views.
   views:
     - [1.69, -1.62, -1.66, -2.04, 0.97, 0.8, 0.0]
     - [1.69, -1.62, -1.66, -2.04, 2.57, 2.0, -1.5]

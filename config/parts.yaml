@@ -45,12 +45,13 @@ parts:
   demo_bowl:                         # the 4 mm-wall shell, 20 spots inside and out: 2 setups
     # The shell of demo_bowl_splatter (inside = demo_bowl_single's mesh, faces 0..15727) with a
     # stain of 20 spots of ~50 triangles (1000 in all, 1..3 passes), inside and outside: the
-    # holder shows the part to the camera in 3 views (cell.yaml observation.views) and the
+    # holder shows the part to the camera in 4 views (cell.yaml observation.views) and the
     # planner needs 2 setups (the outside and the inside are not reached from one part pose).
     # Larger spots, seeds 0..5 and 12/20/40 spots all plan to 2 setups; only a fine splatter
     # (demo_bowl_splatter) needs 3.
     generator: demo_bowl_shell
-    observation_views: 3
+    # 4 views (3 before: 98.5 % removed, now 99.4 %: the 4th sees the inner wall's far side)
+    observation_views: 4
     params:
       thickness: 0.004
       semi_axes: [0.2021, 0.1555]
@@ -71,7 +72,10 @@ parts:
     # rim the wall's two sides lie within one tool footprint: raster islands and normals keep
     # each side apart (core/geometry/mesh.py corner_normals, core/paths/raster.py).
     generator: demo_bowl_shell
-    observation_views: 3
+    # 4 views: perception observes 910 of the 1000 stained triangles in the first 3, 971 in 4
+    # (the inner wall under the rim on the far side is seen only from the 4th); with 3 views the
+    # job ended at 98.8 %, the triangles never seen left.
+    observation_views: 4
     params:
       thickness: 0.004
       semi_axes: [0.2021, 0.1555]

@@ -57,7 +57,7 @@ def test_multi_demo_stain_size_passes_and_seed(parts):
     stained = np.flatnonzero(p.stain)
     assert 0.2 < (stained < inner).mean() < 0.8         # inside and outside
     assert_array_equal(generate_stain(p.mesh, 1000, 0, 20, 3), p.stain)   # its seed
-    assert load_config('parts.yaml').get_int(f'parts.{MULTI}.observation_views') == 3
+    assert load_config('parts.yaml').get_int(f'parts.{MULTI}.observation_views') == 4
 
 
 def test_splatter_stain_size_passes_and_seed(parts):
