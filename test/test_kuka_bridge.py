@@ -106,7 +106,10 @@ def test_state_stream_loss_aborts_and_refuses_until_it_is_back(rig):
           f"{r['aborted']['reason']}")
     assert r['aborted']['outcome'] == 'aborted', r
     assert 'robot state stream lost' in r['aborted']['reason'], r
-    assert r['detect'] < 0.5, r
+    assert '(timeout 0.2 s)' in r['aborted']['reason'], r
+    # the 0.2 s timeout, not the 2 s one restored after: detected well before 2 s (0.2-0.3 s on
+    # an idle machine; CI once took 1.07 s from SIGSTOP to the result arriving, under load)
+    assert r['detect'] < 1.5, r
     assert r['refused']['outcome'] == 'refused', r
     assert 'robot state stream lost' in r['refused']['reason'], r
     assert r['after']['outcome'] == 'succeeded', r

@@ -1,5 +1,7 @@
 """The ``perception`` node: on ``perception/observe`` capture a frame, localise the part, segment
-the stain and publish the pose, the per-triangle stain map, C_p and a debug image.
+the stain and publish the pose, the per-triangle stain map, C_p and a debug image. It also reads
+each pass's ``swept_patch_ids`` on ``trajectory/result``: a stained triangle out of view at the
+next observation is counted down by the passes the tool swept over it.
 """
 from __future__ import annotations
 

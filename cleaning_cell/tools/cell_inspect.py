@@ -69,11 +69,12 @@ class Inspector:
         """Whether any node but this one has been discovered (by name or by an endpoint)."""
         return others_seen(self.node)
 
-    def settle(self, what=lambda n: n.get_topic_names_and_types()) -> None:
+    def settle(self, what=lambda n: n.get_topic_names_and_types(), ready=None) -> None:
         """Spin until ``what(node)`` stops changing (1 s, and at least 2 s from the start) with
-        another node discovered, or ``wait`` s have passed. A graph that shows nothing but this
-        node is not taken as settled before ``wait``: a participant started right after another
-        one exited can take seconds to be answered."""
+        another node discovered (and ``ready(node)`` true, when given), or ``wait`` s have
+        passed. A graph that shows nothing but this node is not taken as settled before
+        ``wait``: a participant started right after another one exited can take seconds to be
+        answered."""
         start = time.monotonic()
         end, least = start + self.wait, start + min(self.wait, 2.0)   # discovery takes ~1 s
         last, since = None, start
@@ -82,7 +83,7 @@ class Inspector:
             if now != last:
                 last, since = now, time.monotonic()
             elif (time.monotonic() > least and time.monotonic() - since > 1.0
-                  and self.others_seen()):
+                  and self.others_seen() and (ready is None or ready(self.node))):
                 return
             self.spin(0.05)
 
@@ -123,7 +124,20 @@ class Inspector:
         return out
 
     def services(self) -> list[tuple[str, list[str]]]:
-        self.settle(lambda n: sorted(n.get_service_names_and_types()))
+        """The graph's services, once every node discovered by name shows one (an rclpy or
+        rclcpp node serves its parameters) or ``wait`` s have passed: a loaded machine names
+        a participant's nodes before it matches their service endpoints (CI listed the test's
+        own services six times without the cell_manager's)."""
+        me = (self.node.get_name(), self.node.get_namespace())
+
+        def every_node_serves(n) -> bool:
+            try:
+                return all(n.get_service_names_and_types_by_node(name, ns)
+                           for name, ns in n.get_node_names_and_namespaces()
+                           if (name, ns) != me)
+            except Exception:  # noqa: BLE001 - a node gone between the two calls
+                return False
+        self.settle(lambda n: sorted(n.get_service_names_and_types()), every_node_serves)
         return sorted((n, list(t)) for n, t in self.node.get_service_names_and_types())
 
     def _subscription_qos(self, topic: str):
