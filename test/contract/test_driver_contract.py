@@ -122,9 +122,17 @@ def test_contact_path_executes_and_reports_peak_force(driver):
     assert res['outcome'] == 'succeeded', res
     assert res['command'].endswith('cleaner/contact_path')
     peak = float(res['peak_force'])
-    assert 0.7 * force < peak < 1.5 * force, res
+    # the peak is one sample: the fake LBR under CI load once overshot to 18.2 N (1.52 F), so
+    # the contract bounds it at 2 F and checks the tracking on the median of the contact samples
+    assert 0.7 * force < peak < 2.0 * force, res
     assert float(res['duration']) >= times[-1]
-    assert max(w.wrench.force.z for w in probe.wrenches) > 0.5 * force
+    fz = np.array([w.wrench.force.z for w in probe.wrenches])
+    assert fz.max() > 0.5 * force
+    in_contact = fz[fz > 0.3 * force]
+    print(f'contact force: peak {peak:.2f} N, samples 5/50/95 % '
+          f'{np.round(np.percentile(in_contact, [5, 50, 95]), 2).tolist()} N')
+    assert 0.7 * force < float(np.median(in_contact)) < 1.3 * force, np.percentile(
+        in_contact, [5, 50, 95])
 
 
 def test_camera_capture_delivers_a_consistent_frame(driver):
